@@ -1,0 +1,99 @@
+#pragma once
+// Jobs over a project: prepare stations (load, colour, features, planes), register pairs (coarse then
+// fine), compose world_from_station, results as JSON. The batch commands and the window both call
+// this, so they give the same answer on the same input.
+#include <map>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/common/progress.h"
+#include "core/geometry/transform.h"
+#include "core/registration/coarse.h"
+#include "core/registration/fine.h"
+#include "core/registration/planes.h"
+#include "core/station/station.h"
+#include "core/station/texture.h"
+
+namespace stationreg {
+
+enum class Stage { kCoarse, kFine, kAll };
+enum class CoarseMode { kAuto, kPhotos, kPlanes };
+
+struct PipelineOptions {
+  Stage stage = Stage::kAll;
+  CoarseMode coarse_mode = CoarseMode::kAuto;
+  TextureOptions texture;
+  CoarseOptions coarse;
+  PlaneOptions planes;
+  FineOptions fine;
+  PlaneCoarseOptions plane_coarse;
+  int threads = 0;  // 0 = all cores
+  void Check() const;
+};
+
+// What the pipeline computed for one station; cached across pairs.
+struct StationData {
+  bool prepared = false;
+  TextureMaps maps;
+  StationFeatures features;
+  std::vector<Plane> planes;
+  Eigen::Vector3d origin = Eigen::Vector3d::Zero();  // scanner position in the station frame
+};
+
+struct PairResult {
+  std::string target, source;
+  bool ok = false;
+  std::string reason;  // when !ok: what failed and what to do
+  Mat4 target_from_source = Mat4::Identity();
+  std::string coarse_method;  // "photos", "planes", "given" (stage fine: from world_from_station)
+  std::optional<CoarseResult> coarse;
+  std::optional<PlaneCoarseResult> plane_coarse;
+  std::optional<FineResult> fine;
+  std::optional<PoseError> evaluation;  // when both stations have ground truth
+  std::optional<PoseError> coarse_evaluation;
+  double seconds = 0;
+};
+
+struct StationResult {
+  std::string status;  // "reference", "registered", "unregistered"
+  std::string reason;
+  std::optional<Mat4> world_from_station;
+};
+
+struct ProjectResult {
+  std::map<std::string, StationResult> stations;
+  std::vector<PairResult> pairs;
+  bool AllOk() const;
+};
+
+// Holds a project and the data computed for its stations. Thread-safe for distinct stations.
+class Session {
+ public:
+  explicit Session(Project project);
+  ~Session();
+  Project& project();
+  const Project& project() const;
+  // Loads the station's files and computes texture maps, features and planes (once).
+  void PrepareStation(int index, const PipelineOptions& options, JobControl* job = nullptr);
+  const StationData& Data(int index) const;
+  PairResult RegisterPair(const std::string& target, const std::string& source,
+                          const PipelineOptions& options, const PlaneChoices& choices = {},
+                          JobControl* job = nullptr);
+  // All pairs of the project (independent pairs in parallel), then world_from_station.
+  ProjectResult RegisterProject(const PipelineOptions& options, JobControl* job = nullptr);
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// Result JSON (formats.md "stationreg-result").
+std::string ResultToJson(const ProjectResult& result);
+void WriteResultJson(const std::string& path, const ProjectResult& result);
+ProjectResult ReadResultJson(const std::string& path);
+// Matches CSV (formats.md): one 2D match a line with the inlier flag.
+void WriteMatchesCsv(const std::string& path, const ProjectResult& result);
+
+}  // namespace stationreg

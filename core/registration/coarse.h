@@ -1,0 +1,88 @@
+#pragma once
+// Coarse registration from common image features (the paper's 4.3): SURF matches between the two
+// stations' photos, lifted to 3D through the pixel -> point maps, Kabsch inside RANSAC.
+#include <string>
+#include <vector>
+
+#include "core/common/progress.h"
+#include "core/features/matching.h"
+#include "core/features/surf.h"
+#include "core/geometry/transform.h"
+#include "core/station/station.h"
+#include "core/station/texture.h"
+
+namespace stationreg {
+
+struct RansacKabschOptions {
+  double inlier_threshold_m = 0.05;
+  double confidence = 0.999;
+  int max_iterations = 20000;
+  int min_inliers = 12;
+  // Cheap check on a triple before scoring: pairwise distances must agree within this fraction.
+  double edge_length_ratio = 0.9;
+  unsigned seed = 42;
+  void Check() const;
+};
+
+struct RansacKabschResult {
+  bool success = false;
+  std::string reason;
+  Mat4 target_from_source = Mat4::Identity();
+  std::vector<int> inliers;  // indices into the correspondences
+  double rmse_m = 0;
+  int iterations = 0;
+};
+
+// Robust rigid fit: target[i] ~ T * source[i]. Deterministic for a seed.
+RansacKabschResult RansacKabsch(const std::vector<Vec3>& source, const std::vector<Vec3>& target,
+                                const RansacKabschOptions& options = {});
+
+struct CoarseOptions {
+  SurfOptions surf;
+  MatchOptions match;
+  RansacKabschOptions ransac;
+  int min_matches = 12;
+  // A lifted match on a depth discontinuity is dropped: the spread of depth in the pixel
+  // neighbourhood must stay under abs + rel * depth.
+  double discontinuity_abs_m = 0.05;
+  double discontinuity_rel = 0.03;
+  void Check() const;
+};
+
+// Per image of a station: its features (computed once, reused across pairs).
+struct StationFeatures {
+  std::vector<SurfFeatures> per_image;
+};
+StationFeatures ComputeStationFeatures(const Station& station, const SurfOptions& options,
+                                       JobControl* job = nullptr);
+
+// One 2D match between an image of the target and an image of the source.
+struct ImageMatch {
+  int target_image = 0, source_image = 0;
+  float target_x = 0, target_y = 0, source_x = 0, source_y = 0;
+  int correspondence = -1;  // index into CoarseResult's correspondences, -1 when not lifted
+  bool inlier = false;
+};
+
+struct CoarseResult {
+  bool success = false;
+  std::string reason;
+  Mat4 target_from_source = Mat4::Identity();
+  int matches = 0;          // 2D matches after the ratio and mutual tests
+  int correspondences = 0;  // lifted to 3D
+  int dropped_no_point = 0, dropped_discontinuity = 0;
+  int inliers = 0;
+  double rmse_m = 0;
+  int iterations = 0;
+  std::vector<ImageMatch> image_matches;
+  std::vector<Vec3> target_points, source_points;  // the correspondences, each in its station frame
+  std::vector<int> inlier_indices;
+};
+
+// Matches over all photo pairs of the two stations, lifts through the texture maps, RANSAC-Kabsch.
+CoarseResult CoarseRegister(const Station& target, const StationFeatures& target_features,
+                            const TextureMaps& target_maps, const Station& source,
+                            const StationFeatures& source_features, const TextureMaps& source_maps,
+                            const CoarseOptions& options = {}, JobControl* job = nullptr);
+
+}  // namespace stationreg

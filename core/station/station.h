@@ -1,0 +1,69 @@
+#pragma once
+// The station model: a scanner set-up with its cloud (in the station frame) and photos, and the
+// project that holds many stations. Project files are described in shared formats.md.
+#include <Eigen/Core>
+#include <map>
+#include <memory>
+#include <optional>
+#include <opencv2/core/mat.hpp>
+#include <string>
+#include <vector>
+
+#include "core/geometry/transform.h"
+#include "core/sensor/camera.h"
+#include "core/sensor/hybrid_scanner.h"
+#include "core/station/cloud.h"
+
+namespace stationreg {
+
+// Where a station's cloud comes from, as written in the project file.
+struct CloudSource {
+  enum class Kind { kFile, kRaw, kDepth };
+  Kind kind = Kind::kFile;
+  std::string path;     // kFile: the cloud file; kRaw: the CSV; kDepth: the depth image (as written)
+  std::string scanner;  // kRaw
+  std::string camera;   // kDepth
+  double depth_scale = 1000.0;  // kDepth: value / depth_scale = metres
+  double max_depth = 0.0;       // kDepth: 0 = no limit
+  std::optional<Mat4> station_from_camera;  // kDepth: optional
+};
+
+struct StationImage {
+  std::string path;    // as written in the project file (relative to the project folder or absolute)
+  std::string camera;  // key into Project::cameras
+  Mat4 station_from_camera = Mat4::Identity();
+  cv::Mat image;       // BGR 8-bit once loaded; empty until LoadStationData
+};
+
+struct Station {
+  std::string id;
+  CloudSource source;
+  std::vector<StationImage> images;
+  std::optional<Mat4> world_from_station;               // starting or known pose
+  std::optional<Mat4> ground_truth_world_from_station;  // read only by evaluation
+  Cloud cloud;  // empty until LoadStationData
+  bool loaded = false;
+};
+
+struct Project {
+  std::string path;     // the project file (absolute), empty for a project not yet saved
+  std::string name;
+  std::map<std::string, PinholeCamera> cameras;
+  std::map<std::string, HybridScanner> scanners;
+  std::vector<Station> stations;
+  std::string reference;  // station id; the first station when empty
+  std::vector<std::pair<std::string, std::string>> pairs;  // (target, source); may be empty
+
+  // The folder that relative paths are resolved against.
+  std::string BaseDir() const;
+  // A path from the project file resolved against BaseDir().
+  std::string Resolve(const std::string& path) const;
+
+  int FindStation(const std::string& id) const;  // -1 when absent
+  const PinholeCamera& Camera(const std::string& id) const;  // throws InputError when unknown
+  // The project's pairs, or the chain in file order when it lists none.
+  std::vector<std::pair<std::string, std::string>> EffectivePairs() const;
+  std::string ReferenceId() const;
+};
+
+}  // namespace stationreg

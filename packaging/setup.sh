@@ -1,0 +1,77 @@
+#!/usr/bin/env bash
+# Set-up, build, run and test StationReg on Debian 12.
+#   bash packaging/setup.sh run    install packages, build, run the sample project (window or headless)
+#   bash packaging/setup.sh test   install packages, build, run the whole test suite
+#   bash packaging/setup.sh deps   install the Debian packages only
+#   bash packaging/setup.sh build  install and build only
+# Safe to run again: apt skips what is installed, the build is incremental (ccache when present).
+set -euo pipefail
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+build="${STATIONREG_BUILD_DIR:-$here/build}"
+jobs="$(nproc 2>/dev/null || echo 2)"
+
+PACKAGES=(build-essential cmake ninja-build pkg-config ccache git
+  libeigen3-dev libopencv-dev libpcl-dev libvtk9-dev libglfw3-dev libimgui-dev
+  nlohmann-json3-dev libgtest-dev libgmock-dev libceres-dev
+  xvfb xauth mesa-utils libgl1-mesa-dri)
+
+deps() {
+  local missing=()
+  for p in "${PACKAGES[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+  done
+  if [ ${#missing[@]} -eq 0 ]; then
+    echo "setup: all Debian packages present"
+    return
+  fi
+  echo "setup: installing ${missing[*]}"
+  local sudo=""
+  [ "$(id -u)" -ne 0 ] && sudo="sudo"
+  $sudo apt-get update -q
+  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -q --no-install-recommends "${missing[@]}"
+}
+
+build() {
+  cmake -S "$here" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release
+  cmake --build "$build" -j "$jobs"
+}
+
+with_display() {
+  # Runs "$@" with an X display: the caller's, or a private Xvfb.
+  if [ -n "${DISPLAY:-}" ] && xdpyinfo >/dev/null 2>&1; then
+    "$@"
+  else
+    xvfb-run -a -s "-screen 0 1600x1000x24" "$@"
+  fi
+}
+
+run() {
+  local sample="$build/sample/site.stationreg.json"
+  if [ -n "${DISPLAY:-}" ] && command -v xdpyinfo >/dev/null && xdpyinfo >/dev/null 2>&1; then
+    "$build/stationreg" gui "$sample"
+  else
+    local out="$build/sample-output"
+    mkdir -p "$out"
+    echo "setup: no display; registering the sample project headless into $out"
+    set +e
+    "$build/stationreg" register "$sample" --json "$out/result.json" \
+      --matches-csv "$out/matches.csv" --out "$out/merged.ply" --report "$out/report.html"
+    local rc=$?
+    set -e
+    echo "setup: wrote $out/result.json, $out/merged.ply, $out/report.html (exit $rc)"
+    return $rc
+  fi
+}
+
+test_all() {
+  cd "$build"
+  with_display ctest --output-on-failure -j "$jobs" --timeout 900
+}
+
+case "${1:-}" in
+  deps) deps ;;
+  build) deps; build ;;
+  run) deps; build; run ;;
+  test) deps; build; test_all ;;
+  *) echo "usage: bash packaging/setup.sh run|test|deps|build" >&2; exit 2 ;;
+esac

@@ -1,0 +1,41 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# Data the tests own, and the shared real data (tests that need it skip when it is absent).
+set(STATIONREG_TEST_DATA ${CMAKE_CURRENT_SOURCE_DIR}/data)
+get_filename_component(STATIONREG_SHARED_DATA ${PROJECT_SOURCE_DIR}/../shared/data ABSOLUTE)
+
+function(stationreg_add_tests dir label)
+  file(GLOB test_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/*_test.cpp)
+  foreach(src ${test_sources})
+    get_filename_component(name ${src} NAME_WE)
+    add_executable(${name} ${src} ${CMAKE_CURRENT_SOURCE_DIR}/test_support.cpp)
+    target_link_libraries(${name} PRIVATE stationreg_core GTest::gtest GTest::gtest_main ${ARGN})
+    target_compile_definitions(${name} PRIVATE
+      STATIONREG_TEST_DATA="${STATIONREG_TEST_DATA}"
+      STATIONREG_SHARED_DATA="${STATIONREG_SHARED_DATA}"
+      STATIONREG_BINARY="$<TARGET_FILE:stationreg>")
+    gtest_discover_tests(${name} PROPERTIES LABELS ${label} DISCOVERY_TIMEOUT 60)
+  endforeach()
+endfunction()
+
+stationreg_add_tests(core core)
+if(STATIONREG_BUILD_UI)
+  stationreg_add_tests(ui ui stationreg_ui)
+endif()
+
+if(STATIONREG_BUILD_BENCHMARKS)
+  file(GLOB bench_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench/*.cpp)
+  foreach(src ${bench_sources})
+    get_filename_component(name ${src} NAME_WE)
+    add_executable(${name} ${src})
+    target_link_libraries(${name} PRIVATE stationreg_core nlohmann_json::nlohmann_json)
+    if(name MATCHES "_pcl$")
+      # Benchmarks that run a PCL peer side by side.
+      find_package(PCL 1.12 REQUIRED COMPONENTS common io)
+      target_include_directories(${name} PRIVATE ${PCL_INCLUDE_DIRS})
+      target_link_libraries(${name} PRIVATE ${PCL_COMMON_LIBRARIES} ${PCL_IO_LIBRARIES})
+    endif()
+    set_target_properties(${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
+  endforeach()
+endif()

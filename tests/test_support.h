@@ -1,0 +1,20 @@
+#pragma once
+// Helpers shared by the tests: scratch folders, paths to the test data, running the executable.
+#include <string>
+
+namespace stationreg::test {
+
+// A fresh empty folder under the system temporary folder, one per test process.
+std::string ScratchDir(const std::string& name);
+// The real shared data folder (../shared/data), or "" when absent.
+std::string SharedData(const std::string& sub);
+// Runs the stationreg executable with arguments (a shell command line); returns the exit code and
+// stores stdout+stderr in *output.
+int RunStationreg(const std::string& args, std::string* output = nullptr);
+
+}  // namespace stationreg::test
+
+// Skips the test with a message when the shared data folder `sub` is absent.
+#define STATIONREG_REQUIRE_SHARED(sub, var)                                              \
+  const std::string var = ::stationreg::test::SharedData(sub);                            \
+  if (var.empty()) GTEST_SKIP() << "shared data '" << sub << "' not present; skipping"

@@ -1,0 +1,15 @@
+# The desktop application: GLFW window, Dear ImGui panels, VTK scene. Only this folder sees VTK.
+find_package(VTK 9.1 REQUIRED COMPONENTS CommonCore CommonDataModel CommonColor FiltersSources
+  FiltersGeneral RenderingCore RenderingOpenGL2 RenderingUI InteractionStyle IOImage)
+find_package(glfw3 3.3 REQUIRED)
+find_package(OpenGL REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(IMGUI REQUIRED IMPORTED_TARGET imgui)
+
+file(GLOB UI_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+add_library(stationreg_ui STATIC ${UI_SOURCES})
+target_include_directories(stationreg_ui PUBLIC ${PROJECT_SOURCE_DIR}
+  PRIVATE /usr/include/imgui/backends)
+target_link_libraries(stationreg_ui PUBLIC stationreg_core
+  PRIVATE ${VTK_LIBRARIES} glfw OpenGL::GL PkgConfig::IMGUI nlohmann_json::nlohmann_json)
+vtk_module_autoinit(TARGETS stationreg_ui MODULES ${VTK_LIBRARIES})
