@@ -1,0 +1,211 @@
+// Kabsch inside RANSAC on triples of 3D-3D correspondences (the paper's 4.3, step 4), with the
+// safeguards that keep a coarse estimate honest: a cheap rigidity check on each triple, adaptive
+// stopping at a confidence, a least-squares refit on all inliers, and a refusal with its reason when
+// the evidence is too thin.
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <random>
+#include <sstream>
+
+#include "core/common/error.h"
+#include "core/registration/coarse.h"
+
+namespace stationreg {
+
+void RansacKabschOptions::Check() const {
+  auto fail = [](const std::string& what) { throw InputError("RANSAC-Kabsch options: " + what); };
+  if (!(inlier_threshold_m > 0) || !std::isfinite(inlier_threshold_m))
+    fail("inlier_threshold_m must be a positive number of metres");
+  if (!(confidence > 0 && confidence < 1)) fail("confidence must lie strictly between 0 and 1");
+  if (max_iterations < 1) fail("max_iterations must be at least 1");
+  if (min_inliers < 3) fail("min_inliers must be at least 3 (a rigid fit needs three points)");
+  if (!(edge_length_ratio > 0 && edge_length_ratio <= 1))
+    fail("edge_length_ratio must lie in (0, 1]");
+}
+
+namespace {
+
+// A uniform draw in [0, n) from the 32-bit Mersenne Twister by rejection. std::mt19937's output is
+// fixed by the standard, the distributions are not, so this keeps sequences identical everywhere.
+uint32_t BoundedDraw(std::mt19937& rng, uint32_t n) {
+  const uint64_t range = uint64_t(std::mt19937::max()) - std::mt19937::min() + 1;  // 2^32
+  const uint64_t limit = range - range % n;
+  for (;;) {
+    const uint64_t x = uint64_t(rng()) - std::mt19937::min();
+    if (x < limit) return uint32_t(x % n);
+  }
+}
+
+// Indices of the correspondences within `threshold` under T, and the sum of their squared residuals.
+int Score(const std::vector<Vec3>& source, const std::vector<Vec3>& target, const Mat4& T,
+          double threshold, std::vector<int>* inliers, double* sum_sq) {
+  const Mat3 R = T.topLeftCorner<3, 3>();
+  const Vec3 t = T.topRightCorner<3, 1>();
+  const double th2 = threshold * threshold;
+  if (inliers) inliers->clear();
+  double s = 0;
+  int count = 0;
+  for (size_t i = 0; i < source.size(); ++i) {
+    const double e2 = (R * source[i] + t - target[i]).squaredNorm();
+    if (e2 < th2) {
+      ++count;
+      s += e2;
+      if (inliers) inliers->push_back(int(i));
+    }
+  }
+  if (sum_sq) *sum_sq = s;
+  return count;
+}
+
+// Iterations needed to draw one all-inlier triple with the given confidence when a fraction w of the
+// correspondences are inliers.
+int RequiredIterations(double w, double confidence, int max_iterations) {
+  const double p = w * w * w;
+  if (p >= 1.0 - 1e-12) return 1;
+  if (p <= 0) return max_iterations;
+  const double n = std::log(1.0 - confidence) / std::log(1.0 - p);
+  if (!std::isfinite(n) || n >= max_iterations) return max_iterations;
+  return std::max(1, int(std::ceil(n)));
+}
+
+// Standard deviation of the points along their second principal axis: how far from a line they are.
+double SecondPrincipalSpread(const std::vector<Vec3>& pts, const std::vector<int>& idx) {
+  if (idx.size() < 3) return 0;
+  Vec3 c = Vec3::Zero();
+  for (int i : idx) c += pts[i];
+  c /= double(idx.size());
+  Mat3 C = Mat3::Zero();
+  for (int i : idx) C += (pts[i] - c) * (pts[i] - c).transpose();
+  C /= double(idx.size());
+  Eigen::SelfAdjointEigenSolver<Mat3> es(C);
+  return std::sqrt(std::max(0.0, es.eigenvalues()(1)));  // ascending: (1) is the middle one
+}
+
+std::string TooFew(const char* what, size_t n, int m) {
+  std::ostringstream os;
+  os << "too few " << what << " (" << n << " < " << m << ")";
+  return os.str();
+}
+
+}  // namespace
+
+RansacKabschResult RansacKabsch(const std::vector<Vec3>& source, const std::vector<Vec3>& target,
+                                const RansacKabschOptions& options) {
+  options.Check();
+  if (source.size() != target.size())
+    throw InputError("RANSAC-Kabsch: source and target hold different numbers of points");
+  RansacKabschResult result;
+  const size_t n = source.size();
+  const int min_needed = std::max(3, options.min_inliers);
+  if (n < size_t(min_needed)) {
+    result.reason = TooFew("correspondences", n, min_needed);
+    return result;
+  }
+  if (n > size_t(std::numeric_limits<int32_t>::max())) {
+    result.reason = "too many correspondences for one fit";
+    return result;
+  }
+
+  std::mt19937 rng(options.seed);
+  const double th = options.inlier_threshold_m;
+  const double ratio = options.edge_length_ratio;
+  // A triple whose points lie within the noise of each other fixes no rotation.
+  const double min_edge = th;
+
+  Mat4 best_T = Mat4::Identity();
+  int best_count = 0;
+  double best_sum = std::numeric_limits<double>::infinity();
+  bool any_hypothesis = false;
+  int required = options.max_iterations;
+  int it = 0;
+  std::vector<Vec3> s3(3), t3(3);
+  for (; it < required; ++it) {
+    const uint32_t i0 = BoundedDraw(rng, uint32_t(n));
+    uint32_t i1 = BoundedDraw(rng, uint32_t(n - 1));
+    if (i1 >= i0) ++i1;
+    uint32_t lo = std::min(i0, i1), hi = std::max(i0, i1);
+    uint32_t i2 = BoundedDraw(rng, uint32_t(n - 2));
+    if (i2 >= lo) ++i2;
+    if (i2 >= hi) ++i2;
+    const uint32_t id[3] = {i0, i1, i2};
+
+    // Rigid motions keep distances: reject the triple unless its three edges agree.
+    bool ok = true;
+    for (int a = 0; a < 3 && ok; ++a) {
+      const int b = (a + 1) % 3;
+      const double ds = (source[id[a]] - source[id[b]]).norm();
+      const double dt = (target[id[a]] - target[id[b]]).norm();
+      if (ds < min_edge || dt < min_edge) ok = false;
+      else if (std::min(ds, dt) < ratio * std::max(ds, dt)) ok = false;
+    }
+    if (!ok) continue;
+    for (int k = 0; k < 3; ++k) {
+      s3[k] = source[id[k]];
+      t3[k] = target[id[k]];
+    }
+    Mat4 T;
+    if (!Kabsch(s3, t3, &T)) continue;
+    any_hypothesis = true;
+    double sum = 0;
+    const int count = Score(source, target, T, th, nullptr, &sum);
+    if (count > best_count || (count == best_count && sum < best_sum)) {
+      best_count = count;
+      best_sum = sum;
+      best_T = T;
+      required = std::min(required, RequiredIterations(double(count) / double(n), options.confidence,
+                                                       options.max_iterations));
+    }
+  }
+  result.iterations = it;
+  if (!any_hypothesis) {
+    result.reason =
+        "degenerate correspondences: no triple spans a triangle whose edges agree in both stations";
+    return result;
+  }
+
+  // Least-squares refit on all inliers, re-selecting them under the refit, until the set settles.
+  std::vector<int> inliers;
+  double sum = 0;
+  Score(source, target, best_T, th, &inliers, &sum);
+  Mat4 T = best_T;
+  for (int round = 0; round < 5 && inliers.size() >= 3; ++round) {
+    std::vector<Vec3> s, t;
+    s.reserve(inliers.size());
+    t.reserve(inliers.size());
+    for (int i : inliers) {
+      s.push_back(source[i]);
+      t.push_back(target[i]);
+    }
+    Mat4 refit;
+    if (!Kabsch(s, t, &refit)) break;
+    std::vector<int> next;
+    double next_sum = 0;
+    Score(source, target, refit, th, &next, &next_sum);
+    if (next.size() < inliers.size()) break;  // the refit must not lose support
+    const bool settled = next == inliers;
+    T = refit;
+    inliers.swap(next);
+    sum = next_sum;
+    if (settled) break;
+  }
+
+  result.inliers = inliers;
+  result.rmse_m = inliers.empty() ? 0.0 : std::sqrt(sum / double(inliers.size()));
+  if (inliers.size() < size_t(min_needed)) {
+    result.reason = TooFew("inliers", inliers.size(), min_needed);
+    return result;
+  }
+  // Inliers along one line leave the rotation about it free: refuse rather than guess.
+  if (SecondPrincipalSpread(source, inliers) < th || SecondPrincipalSpread(target, inliers) < th) {
+    result.reason = "degenerate inliers: they lie nearly on one line, rotation about it is undetermined";
+    return result;
+  }
+  result.success = true;
+  result.target_from_source = T;
+  return result;
+}
+
+}  // namespace stationreg
