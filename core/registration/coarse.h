@@ -46,6 +46,11 @@ struct CoarseOptions {
   // neighbourhood must stay under abs + rel * depth.
   double discontinuity_abs_m = 0.05;
   double discontinuity_rel = 0.03;
+  // Half size of that neighbourhood in pixels ((2w+1)^2 pixels); under half of it seeing the surface
+  // counts as a discontinuity too (the edge of what the scan saw).
+  int discontinuity_window_px = 2;
+  // A feature pixel takes the nearest visible point within this radius (PixelPointMap::PointAt).
+  double lookup_radius_px = 2.0;
   void Check() const;
 };
 
