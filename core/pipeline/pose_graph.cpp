@@ -1,0 +1,370 @@
+#include "core/pipeline/pose_graph.h"
+
+#include <Eigen/Cholesky>
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
+#include <deque>
+#include <limits>
+#include <sstream>
+
+#include "core/common/error.h"
+
+namespace stationreg {
+namespace {
+
+using Vec6 = Eigen::Matrix<double, 6, 1>;
+using Mat6 = Eigen::Matrix<double, 6, 6>;
+
+constexpr double kRadToDeg = 180.0 / M_PI;
+
+Vec3 RotationVector(const Mat3& R) {
+  const Eigen::AngleAxisd aa(ProjectToRotation(R));
+  return aa.axis() * aa.angle();
+}
+
+Mat3 ExpRotation(const Vec3& w) {
+  const double angle = w.norm();
+  if (angle < 1e-15) return Mat3::Identity();
+  return Eigen::AngleAxisd(angle, w / angle).toRotationMatrix();
+}
+
+// Right perturbation of a pose: W * [Exp(w), v].
+Mat4 Perturb(const Mat4& W, const Vec6& d) {
+  return W * MakeRigid(ExpRotation(d.tail<3>()), d.head<3>());
+}
+
+Vec6 Residual(const Mat4& Wt, const Mat4& Ws, const Mat4& Z) {
+  const Mat4 E = InverseRigid(Wt) * Ws * InverseRigid(Z);
+  Vec6 r;
+  r.head<3>() = E.topRightCorner<3, 1>();
+  r.tail<3>() = RotationVector(E.topLeftCorner<3, 3>());
+  return r;
+}
+
+struct Graph {
+  int n = 0;
+  int reference = 0;
+  const std::vector<PoseGraphEdge>* edges = nullptr;
+  // adjacency: per node, (edge index) in ascending order
+  std::vector<std::vector<int>> adjacency;
+};
+
+// BFS from the reference over the active edges, composing measured poses; also returns the tree
+// parent edge of each node (-1 for the reference and unreached nodes).
+void ComposeTree(const Graph& g, const std::vector<bool>& active, std::vector<Mat4>* poses,
+                 std::vector<bool>* reached, std::vector<int>* parent_edge, std::vector<int>* depth) {
+  poses->assign(g.n, Mat4::Identity());
+  reached->assign(g.n, false);
+  parent_edge->assign(g.n, -1);
+  depth->assign(g.n, 0);
+  std::deque<int> queue{g.reference};
+  (*reached)[g.reference] = true;
+  while (!queue.empty()) {
+    const int u = queue.front();
+    queue.pop_front();
+    for (int e : g.adjacency[u]) {
+      if (!active[e]) continue;
+      const PoseGraphEdge& edge = (*g.edges)[e];
+      const int v = edge.target == u ? edge.source : edge.target;
+      if ((*reached)[v]) continue;
+      (*reached)[v] = true;
+      (*parent_edge)[v] = e;
+      (*depth)[v] = (*depth)[u] + 1;
+      (*poses)[v] = edge.target == u ? (*poses)[u] * edge.target_from_source
+                                     : (*poses)[u] * InverseRigid(edge.target_from_source);
+      queue.push_back(v);
+    }
+  }
+}
+
+// Levenberg-Marquardt over the reached nodes except the reference. Returns iterations.
+int Adjust(const Graph& g, const std::vector<bool>& active, const std::vector<bool>& reached,
+           int max_iterations, std::vector<Mat4>* poses) {
+  std::vector<int> var(g.n, -1);
+  int nv = 0;
+  for (int i = 0; i < g.n; ++i)
+    if (reached[i] && i != g.reference) var[i] = nv++;
+  if (nv == 0) return 0;
+  const auto& edges = *g.edges;
+  auto cost = [&](const std::vector<Mat4>& P) {
+    double c = 0;
+    for (size_t e = 0; e < edges.size(); ++e) {
+      if (!active[e] || !reached[edges[e].target] || !reached[edges[e].source]) continue;
+      const Vec6 r = Residual(P[edges[e].target], P[edges[e].source], edges[e].target_from_source);
+      c += r.dot(edges[e].information * r);
+    }
+    return c;
+  };
+  double current = cost(*poses);
+  double lambda = 1e-4;
+  int it = 0;
+  const double h = 1e-6;
+  for (; it < max_iterations; ++it) {
+    Eigen::MatrixXd H = Eigen::MatrixXd::Zero(6 * nv, 6 * nv);
+    Eigen::VectorXd b = Eigen::VectorXd::Zero(6 * nv);
+    for (size_t e = 0; e < edges.size(); ++e) {
+      const PoseGraphEdge& edge = edges[e];
+      if (!active[e] || !reached[edge.target] || !reached[edge.source]) continue;
+      const Mat4& Wt = (*poses)[edge.target];
+      const Mat4& Ws = (*poses)[edge.source];
+      const Vec6 r = Residual(Wt, Ws, edge.target_from_source);
+      Eigen::Matrix<double, 6, 12> J = Eigen::Matrix<double, 6, 12>::Zero();
+      for (int k = 0; k < 6; ++k) {
+        Vec6 d = Vec6::Zero();
+        d[k] = h;
+        if (var[edge.target] >= 0) {
+          J.col(k) = (Residual(Perturb(Wt, d), Ws, edge.target_from_source) -
+                      Residual(Perturb(Wt, -d), Ws, edge.target_from_source)) / (2 * h);
+        }
+        if (var[edge.source] >= 0) {
+          J.col(6 + k) = (Residual(Wt, Perturb(Ws, d), edge.target_from_source) -
+                          Residual(Wt, Perturb(Ws, -d), edge.target_from_source)) / (2 * h);
+        }
+      }
+      const int idx[2] = {var[edge.target], var[edge.source]};
+      for (int a = 0; a < 2; ++a) {
+        if (idx[a] < 0) continue;
+        const auto Ja = J.middleCols<6>(6 * a);
+        b.segment<6>(6 * idx[a]) += Ja.transpose() * edge.information * r;
+        for (int c = 0; c < 2; ++c) {
+          if (idx[c] < 0) continue;
+          const auto Jc = J.middleCols<6>(6 * c);
+          H.block<6, 6>(6 * idx[a], 6 * idx[c]) += Ja.transpose() * edge.information * Jc;
+        }
+      }
+    }
+    bool improved = false;
+    for (int attempt = 0; attempt < 10; ++attempt) {
+      Eigen::MatrixXd A = H;
+      for (int i = 0; i < A.rows(); ++i) A(i, i) += lambda * std::max(H(i, i), 1e-9);
+      const Eigen::VectorXd step = A.ldlt().solve(-b);
+      std::vector<Mat4> trial = *poses;
+      for (int i = 0; i < g.n; ++i)
+        if (var[i] >= 0) trial[i] = Perturb(trial[i], step.segment<6>(6 * var[i]));
+      const double c = cost(trial);
+      if (c < current) {
+        const double gain = current - c;
+        *poses = std::move(trial);
+        current = c;
+        lambda = std::max(lambda * 0.3, 1e-12);
+        improved = true;
+        if (step.norm() < 1e-12 || gain < 1e-14 * (1 + current)) return it + 1;
+        break;
+      }
+      lambda *= 10;
+    }
+    if (!improved) break;
+  }
+  return it;
+}
+
+// Largest normalised residual (residual / limit, the larger of rotation and translation) over the
+// active edges.
+double WorstResidual(const Graph& g, const std::vector<bool>& active, const std::vector<bool>& reached,
+                     const std::vector<Mat4>& poses, const PoseGraphOptions& o, int* worst_edge) {
+  double worst = 0;
+  if (worst_edge) *worst_edge = -1;
+  for (size_t e = 0; e < g.edges->size(); ++e) {
+    const PoseGraphEdge& edge = (*g.edges)[e];
+    if (!active[e] || !reached[edge.target] || !reached[edge.source]) continue;
+    double rd, tm;
+    RelativeResidual(poses[edge.target], poses[edge.source], edge.target_from_source, &rd, &tm);
+    const double v = std::max(rd / o.max_rotation_deg, tm / o.max_translation_m);
+    if (v > worst) {
+      worst = v;
+      if (worst_edge) *worst_edge = static_cast<int>(e);
+    }
+  }
+  return worst;
+}
+
+int CountReached(const std::vector<bool>& r) { return static_cast<int>(std::count(r.begin(), r.end(), true)); }
+
+struct Solution {
+  std::vector<Mat4> poses;
+  std::vector<bool> reached;
+  std::vector<int> parent, depth;
+  int iterations = 0;
+};
+
+Solution Solve(const Graph& g, const std::vector<bool>& active, int max_iterations) {
+  Solution s;
+  ComposeTree(g, active, &s.poses, &s.reached, &s.parent, &s.depth);
+  s.iterations = Adjust(g, active, s.reached, max_iterations, &s.poses);
+  return s;
+}
+
+std::string Fmt(double v, int prec) {
+  std::ostringstream os;
+  os.setf(std::ios::fixed);
+  os.precision(prec);
+  os << v;
+  return os.str();
+}
+
+}  // namespace
+
+void PoseGraphOptions::Check() const {
+  if (!(max_rotation_deg > 0)) throw InputError("pose graph: max_rotation_deg must be > 0");
+  if (!(max_translation_m > 0)) throw InputError("pose graph: max_translation_m must be > 0");
+  if (max_iterations < 1) throw InputError("pose graph: max_iterations must be >= 1");
+}
+
+void RelativeResidual(const Mat4& world_from_target, const Mat4& world_from_source,
+                      const Mat4& target_from_source, double* rotation_deg, double* translation_m) {
+  const Mat4 E = InverseRigid(world_from_target) * world_from_source * InverseRigid(target_from_source);
+  *rotation_deg = RotationAngleDeg(E.topLeftCorner<3, 3>());
+  *translation_m = E.topRightCorner<3, 1>().norm();
+}
+
+PoseGraphResult OptimizePoseGraph(int node_count, int reference, const std::vector<PoseGraphEdge>& edges,
+                                  const PoseGraphOptions& options) {
+  options.Check();
+  PoseGraphResult result;
+  if (node_count <= 0 || reference < 0 || reference >= node_count) {
+    result.reason = "pose graph: the reference is not one of the stations";
+    return result;
+  }
+  Graph g;
+  g.n = node_count;
+  g.reference = reference;
+  g.edges = &edges;
+  g.adjacency.assign(node_count, {});
+  for (size_t e = 0; e < edges.size(); ++e) {
+    const auto& edge = edges[e];
+    if (edge.target < 0 || edge.target >= node_count || edge.source < 0 || edge.source >= node_count ||
+        edge.target == edge.source) {
+      result.reason = "pose graph: pair " + std::to_string(e) + " does not join two distinct stations";
+      return result;
+    }
+    g.adjacency[edge.target].push_back(static_cast<int>(e));
+    g.adjacency[edge.source].push_back(static_cast<int>(e));
+  }
+
+  const size_t m = edges.size();
+  std::vector<bool> active(m, true);
+  result.edge_excluded.assign(m, false);
+  result.edge_reason.assign(m, "");
+
+  // Flag, one at a time, the pair whose removal best explains the disagreement.
+  Solution sol = Solve(g, active, options.max_iterations);
+  const int reached_all = CountReached(sol.reached);
+  for (size_t round = 0; round < m; ++round) {
+    if (WorstResidual(g, active, sol.reached, sol.poses, options, nullptr) <= 1.0) break;
+    int best = -1;
+    double best_rest = std::numeric_limits<double>::infinity(), best_disagreement = 0, best_weight = 0;
+    int ties = 0;
+    Solution best_sol;
+    for (size_t c = 0; c < m; ++c) {
+      if (!active[c]) continue;
+      std::vector<bool> trial = active;
+      trial[c] = false;
+      Solution s = Solve(g, trial, options.max_iterations);
+      if (CountReached(s.reached) < reached_all) continue;  // a bridge: nothing else checks it
+      const double rest = WorstResidual(g, trial, s.reached, s.poses, options, nullptr);
+      double rd, tm;
+      RelativeResidual(s.poses[edges[c].target], s.poses[edges[c].source], edges[c].target_from_source,
+                       &rd, &tm);
+      const double disagreement = std::max(rd / options.max_rotation_deg, tm / options.max_translation_m);
+      const double weight = edges[c].information.trace();
+      const double tol = 1e-6 * (1 + best_rest);
+      bool better = false;
+      if (rest < best_rest - tol) {
+        better = true;
+        ties = 0;
+      } else if (rest <= best_rest + tol) {
+        ++ties;
+        if (disagreement > best_disagreement * (1 + 1e-6)) better = true;
+        else if (disagreement >= best_disagreement * (1 - 1e-6) && weight < best_weight) better = true;
+      }
+      if (better) {
+        best = static_cast<int>(c);
+        best_rest = rest;
+        best_disagreement = disagreement;
+        best_weight = weight;
+        best_sol = std::move(s);
+      }
+    }
+    if (best < 0) break;
+    double rd, tm;
+    RelativeResidual(best_sol.poses[edges[best].target], best_sol.poses[edges[best].source],
+                     edges[best].target_from_source, &rd, &tm);
+    active[best] = false;
+    result.edge_excluded[best] = true;
+    std::string why = "disagrees with the other pairs around its loops by " + Fmt(rd, 2) + " deg / " +
+                      Fmt(tm, 3) + " m (limits " + Fmt(options.max_rotation_deg, 2) + " deg / " +
+                      Fmt(options.max_translation_m, 3) + " m); left out of the adjustment";
+    if (ties > 0) {
+      why += " (its loop has no other pair to tell which one is wrong; this one has the least support: "
+             "check the loop's pairs)";
+    }
+    result.edge_reason[best] = why;
+    sol = std::move(best_sol);
+  }
+
+  result.world_from_node = sol.poses;
+  result.reached = sol.reached;
+  result.iterations = sol.iterations;
+  result.edge_rotation_residual_deg.assign(m, 0);
+  result.edge_translation_residual_m.assign(m, 0);
+  for (size_t e = 0; e < m; ++e) {
+    if (!sol.reached[edges[e].target] || !sol.reached[edges[e].source]) continue;
+    RelativeResidual(sol.poses[edges[e].target], sol.poses[edges[e].source], edges[e].target_from_source,
+                     &result.edge_rotation_residual_deg[e], &result.edge_translation_residual_m[e]);
+  }
+
+  // Loops: fundamental cycles of the BFS tree over all pairs, closure of the measurements before.
+  std::vector<bool> all(m, true);
+  std::vector<Mat4> tree_poses;
+  std::vector<bool> tree_reached;
+  std::vector<int> parent, depth;
+  ComposeTree(g, all, &tree_poses, &tree_reached, &parent, &depth);
+  std::vector<bool> in_tree(m, false);
+  for (int v = 0; v < node_count; ++v)
+    if (parent[v] >= 0) in_tree[parent[v]] = true;
+  for (size_t e = 0; e < m; ++e) {
+    if (in_tree[e]) continue;
+    const int t = edges[e].target, s = edges[e].source;
+    if (!tree_reached[t] || !tree_reached[s]) continue;
+    PoseGraphLoop loop;
+    // Walk both ends up to their common ancestor.
+    std::vector<int> up_t{t}, up_s{s}, edges_t, edges_s;
+    int a = t, b = s;
+    while (a != b) {
+      if (depth[a] >= depth[b]) {
+        const int pe = parent[a];
+        edges_t.push_back(pe);
+        a = edges[pe].target == a ? edges[pe].source : edges[pe].target;
+        up_t.push_back(a);
+      } else {
+        const int pe = parent[b];
+        edges_s.push_back(pe);
+        b = edges[pe].target == b ? edges[pe].source : edges[pe].target;
+        up_s.push_back(b);
+      }
+    }
+    // nodes: t ... ancestor ... s
+    loop.nodes = up_t;
+    for (int i = static_cast<int>(up_s.size()) - 2; i >= 0; --i) loop.nodes.push_back(up_s[i]);
+    loop.edges = edges_t;
+    for (int i = static_cast<int>(edges_s.size()) - 1; i >= 0; --i) loop.edges.push_back(edges_s[i]);
+    loop.edges.push_back(static_cast<int>(e));
+    RelativeResidual(tree_poses[t], tree_poses[s], edges[e].target_from_source,
+                     &loop.rotation_error_before_deg, &loop.translation_error_before_m);
+    const double scale = std::sqrt(static_cast<double>(loop.edges.size()));
+    loop.consistent = loop.rotation_error_before_deg <= options.max_rotation_deg * scale &&
+                      loop.translation_error_before_m <= options.max_translation_m * scale;
+    for (int le : loop.edges) {
+      if (result.edge_excluded[le]) continue;
+      loop.rotation_error_after_deg = std::max(loop.rotation_error_after_deg, result.edge_rotation_residual_deg[le]);
+      loop.translation_error_after_m =
+          std::max(loop.translation_error_after_m, result.edge_translation_residual_m[le]);
+    }
+    result.loops.push_back(std::move(loop));
+  }
+  result.success = true;
+  return result;
+}
+
+}  // namespace stationreg

@@ -1,0 +1,64 @@
+#pragma once
+// Global adjustment of station poses over all pair constraints: a pose graph on SE(3), solved by
+// Levenberg-Marquardt in Eigen (deterministic, tiny problems: one node per station). Loops are the
+// fundamental cycles of a BFS spanning tree from the reference; a pair that disagrees with the
+// others around its loops is flagged and left out of the adjustment rather than averaged in.
+#include <Eigen/Core>
+#include <string>
+#include <vector>
+
+#include "core/geometry/transform.h"
+
+namespace stationreg {
+
+struct PoseGraphEdge {
+  int target = -1, source = -1;  // node indices
+  Mat4 target_from_source = Mat4::Identity();
+  // Information (inverse covariance) of the residual [translation (m); rotation vector (rad)], both
+  // expressed in the target frame.
+  Eigen::Matrix<double, 6, 6> information = Eigen::Matrix<double, 6, 6>::Identity();
+};
+
+struct PoseGraphOptions {
+  // A pair whose measurement differs from what the rest of the graph says by more than this is
+  // flagged (both limits are checked; either one exceeded flags).
+  double max_rotation_deg = 1.0;
+  double max_translation_m = 0.05;
+  int max_iterations = 50;
+  void Check() const;
+};
+
+struct PoseGraphLoop {
+  std::vector<int> nodes;  // in order around the loop, first node not repeated
+  std::vector<int> edges;  // the edges around it
+  // Composition of the measured pairs around the loop (identity when they agree).
+  double rotation_error_before_deg = 0, translation_error_before_m = 0;
+  // After the adjustment the poses close every loop exactly; what is left is how far the adjusted
+  // poses sit from the measured pairs: the largest pair residual around the loop (excluded pairs
+  // not counted).
+  double rotation_error_after_deg = 0, translation_error_after_m = 0;
+  bool consistent = true;  // closure before within the limits (scaled by the loop length)
+};
+
+struct PoseGraphResult {
+  bool success = false;
+  std::string reason;
+  std::vector<Mat4> world_from_node;  // valid where reached[i]
+  std::vector<bool> reached;
+  std::vector<bool> edge_excluded;    // flagged pairs, left out of the adjustment
+  std::vector<std::string> edge_reason;  // why, for excluded edges
+  // Per edge, the residual of the adjusted poses against its measurement.
+  std::vector<double> edge_rotation_residual_deg, edge_translation_residual_m;
+  std::vector<PoseGraphLoop> loops;
+  int iterations = 0;
+};
+
+// `reference`: the node fixed at the identity. Nodes not connected to it are left unreached.
+PoseGraphResult OptimizePoseGraph(int node_count, int reference, const std::vector<PoseGraphEdge>& edges,
+                                  const PoseGraphOptions& options = {});
+
+// The relative residual E = inv(W_t) W_s inv(Z) as (rotation deg, translation m).
+void RelativeResidual(const Mat4& world_from_target, const Mat4& world_from_source,
+                      const Mat4& target_from_source, double* rotation_deg, double* translation_m);
+
+}  // namespace stationreg

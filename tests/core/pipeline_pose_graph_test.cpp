@@ -1,0 +1,120 @@
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+#include <random>
+
+#include "core/pipeline/pose_graph.h"
+
+namespace stationreg {
+namespace {
+
+Mat4 Pose(double yaw_deg, double pitch_deg, const Vec3& t) {
+  const Mat3 R = (Eigen::AngleAxisd(yaw_deg * M_PI / 180, Vec3::UnitZ()) *
+                  Eigen::AngleAxisd(pitch_deg * M_PI / 180, Vec3::UnitY()))
+                     .toRotationMatrix();
+  return MakeRigid(R, t);
+}
+
+// World poses of four stations around a room.
+std::vector<Mat4> TruePoses() {
+  return {Mat4::Identity(), Pose(30, 1, {4, 0.5, 0.1}), Pose(75, -2, {5, 4, 0}), Pose(-40, 0.5, {0.5, 5, 0.2})};
+}
+
+PoseGraphEdge Edge(const std::vector<Mat4>& W, int t, int s, const Mat4& noise = Mat4::Identity()) {
+  PoseGraphEdge e;
+  e.target = t;
+  e.source = s;
+  e.target_from_source = InverseRigid(W[t]) * W[s] * noise;
+  e.information.setIdentity();
+  e.information.topLeftCorner<3, 3>() *= 1.0 / (0.005 * 0.005);
+  e.information.bottomRightCorner<3, 3>() *= 1.0 / (0.001 * 0.001);
+  return e;
+}
+
+Mat4 SmallNoise(std::mt19937& rng) {
+  std::normal_distribution<double> n(0, 1);
+  const Vec3 w(n(rng) * 0.0005, n(rng) * 0.0005, n(rng) * 0.0005);
+  const Vec3 t(n(rng) * 0.002, n(rng) * 0.002, n(rng) * 0.002);
+  return MakeRigid(Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix(), t);
+}
+
+TEST(PoseGraph, ChainWithoutLoopsComposesThePairs) {
+  const auto W = TruePoses();
+  std::vector<PoseGraphEdge> edges{Edge(W, 0, 1), Edge(W, 1, 2), Edge(W, 2, 3)};
+  const PoseGraphResult r = OptimizePoseGraph(4, 0, edges);
+  ASSERT_TRUE(r.success) << r.reason;
+  EXPECT_TRUE(r.loops.empty());
+  for (int i = 0; i < 4; ++i) {
+    ASSERT_TRUE(r.reached[i]);
+    EXPECT_LT((r.world_from_node[i] - W[i]).norm(), 1e-9);
+  }
+}
+
+TEST(PoseGraph, LoopErrorIsSpreadAndReportedBeforeAndAfter) {
+  const auto W = TruePoses();
+  std::mt19937 rng(3);
+  std::vector<PoseGraphEdge> edges;
+  for (auto [t, s] : std::vector<std::pair<int, int>>{{0, 1}, {1, 2}, {2, 3}, {3, 0}})
+    edges.push_back(Edge(W, t, s, SmallNoise(rng)));
+  const PoseGraphResult r = OptimizePoseGraph(4, 0, edges);
+  ASSERT_TRUE(r.success) << r.reason;
+  ASSERT_EQ(r.loops.size(), 1u);
+  const PoseGraphLoop& loop = r.loops[0];
+  EXPECT_EQ(loop.edges.size(), 4u);
+  EXPECT_EQ(loop.nodes.size(), 4u);
+  EXPECT_TRUE(loop.consistent);
+  EXPECT_GT(loop.translation_error_before_m, 0.0);
+  EXPECT_LT(loop.translation_error_after_m, loop.translation_error_before_m);
+  for (bool x : r.edge_excluded) EXPECT_FALSE(x);
+  for (int i = 0; i < 4; ++i) {
+    EXPECT_LT((r.world_from_node[i].topRightCorner<3, 1>() - W[i].topRightCorner<3, 1>()).norm(), 0.02);
+  }
+}
+
+TEST(PoseGraph, PairThatDisagreesWithTheRestIsFlaggedNotAveragedIn) {
+  const auto W = TruePoses();
+  std::mt19937 rng(5);
+  std::vector<PoseGraphEdge> edges;
+  const std::vector<std::pair<int, int>> pairs{{0, 1}, {1, 2}, {2, 3}, {3, 0}, {0, 2}, {1, 3}};
+  for (auto [t, s] : pairs) edges.push_back(Edge(W, t, s, SmallNoise(rng)));
+  // Pair 1-3 is wrong by 8 degrees and 40 cm.
+  edges[5].target_from_source = edges[5].target_from_source * Pose(8, 0, {0.4, 0, 0});
+  const PoseGraphResult r = OptimizePoseGraph(4, 0, edges);
+  ASSERT_TRUE(r.success) << r.reason;
+  ASSERT_EQ(r.edge_excluded.size(), 6u);
+  for (int e = 0; e < 6; ++e) EXPECT_EQ(r.edge_excluded[e], e == 5) << "edge " << e;
+  EXPECT_NE(r.edge_reason[5].find("disagrees"), std::string::npos);
+  EXPECT_EQ(r.loops.size(), 3u);
+  int inconsistent = 0;
+  for (const auto& loop : r.loops) inconsistent += !loop.consistent;
+  EXPECT_GE(inconsistent, 1);
+  for (int i = 0; i < 4; ++i) {
+    EXPECT_LT((r.world_from_node[i].topRightCorner<3, 1>() - W[i].topRightCorner<3, 1>()).norm(), 0.01)
+        << "station " << i;
+    EXPECT_LT(RotationAngleDeg(W[i].topLeftCorner<3, 3>().transpose() * r.world_from_node[i].topLeftCorner<3, 3>()),
+              0.1);
+  }
+}
+
+TEST(PoseGraph, StationWithoutPairStaysUnreached) {
+  const auto W = TruePoses();
+  std::vector<PoseGraphEdge> edges{Edge(W, 0, 1), Edge(W, 1, 2)};
+  const PoseGraphResult r = OptimizePoseGraph(4, 0, edges);
+  ASSERT_TRUE(r.success);
+  EXPECT_TRUE(r.reached[2]);
+  EXPECT_FALSE(r.reached[3]);
+}
+
+TEST(PoseGraph, SameInputGivesTheSameAnswer) {
+  const auto W = TruePoses();
+  std::mt19937 rng(9);
+  std::vector<PoseGraphEdge> edges;
+  for (auto [t, s] : std::vector<std::pair<int, int>>{{0, 1}, {1, 2}, {2, 0}, {2, 3}})
+    edges.push_back(Edge(W, t, s, SmallNoise(rng)));
+  const PoseGraphResult a = OptimizePoseGraph(4, 0, edges);
+  const PoseGraphResult b = OptimizePoseGraph(4, 0, edges);
+  for (int i = 0; i < 4; ++i) EXPECT_EQ(a.world_from_node[i], b.world_from_node[i]);
+}
+
+}  // namespace
+}  // namespace stationreg
