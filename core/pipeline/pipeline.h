@@ -10,6 +10,7 @@
 
 #include "core/common/progress.h"
 #include "core/geometry/transform.h"
+#include "core/pipeline/pose_graph.h"
 #include "core/registration/coarse.h"
 #include "core/registration/fine.h"
 #include "core/registration/planes.h"
@@ -29,6 +30,13 @@ struct PipelineOptions {
   PlaneOptions planes;
   FineOptions fine;
   PlaneCoarseOptions plane_coarse;
+  // Loop check and global adjustment over the pairs (stage coarse uses at least 5 deg / 0.25 m, the
+  // accuracy a coarse step can promise).
+  PoseGraphOptions pose_graph;
+  // No-overlap check after registration: the fraction of the source's sample points within
+  // overlap_distance_m of a target point must reach min_overlap, else the pair fails.
+  double overlap_distance_m = 0.05;
+  double min_overlap = 0.05;
   int threads = 0;  // 0 = all cores
   void Check() const;
 };
@@ -53,6 +61,15 @@ struct PairResult {
   std::optional<FineResult> fine;
   std::optional<PoseError> evaluation;  // when both stations have ground truth
   std::optional<PoseError> coarse_evaluation;
+  std::vector<std::string> notes;  // e.g. "photos failed: ...; coarse from planes"
+  // Fraction of the source's sample points within overlap_distance_m of the target under the final
+  // transform (under the coarse one for stage coarse); -1 when not measured.
+  double overlap = -1;
+  // Point-to-plane distances (metres) of source plane inliers to their paired target planes, in the
+  // overlap, before and after the fine step (a sample; for the report, not written to JSON).
+  std::vector<float> distances_before, distances_after;
+  // Set when the loop check found this pair disagreeing with the others (then ok = false).
+  bool flagged = false;
   double seconds = 0;
 };
 
@@ -62,9 +79,20 @@ struct StationResult {
   std::optional<Mat4> world_from_station;
 };
 
+// A loop of pairs (stations in order around it) and its closure error: of the measured pairs
+// before the adjustment, and the largest pair residual after it (see PoseGraphLoop).
+struct LoopResult {
+  std::vector<std::string> stations;
+  double rotation_error_before_deg = 0, translation_error_before_m = 0;
+  double rotation_error_after_deg = 0, translation_error_after_m = 0;
+  bool consistent = true;
+};
+
 struct ProjectResult {
+  std::string reference;
   std::map<std::string, StationResult> stations;
   std::vector<PairResult> pairs;
+  std::vector<LoopResult> loops;
   bool AllOk() const;
 };
 
@@ -93,7 +121,14 @@ class Session {
 std::string ResultToJson(const ProjectResult& result);
 void WriteResultJson(const std::string& path, const ProjectResult& result);
 ProjectResult ReadResultJson(const std::string& path);
-// Matches CSV (formats.md): one 2D match a line with the inlier flag.
+// Matches CSV (formats.md): one 2D match a line with the inlier flag, for every pair with photo
+// matches; the documented columns, then `target,source` (the pair's station ids).
 void WriteMatchesCsv(const std::string& path, const ProjectResult& result);
+std::string MatchesCsv(const ProjectResult& result);
+
+// world_from_station for every station that a chain of ok pairs reaches from the reference, with a
+// global adjustment where the pairs form loops; flags pairs that disagree (ok -> failed) and fills
+// result->stations and result->loops. Called by RegisterProject; public for tools that edit pairs.
+void ComposeStations(const Project& project, const PipelineOptions& options, ProjectResult* result);
 
 }  // namespace stationreg

@@ -1,0 +1,376 @@
+// Result JSON ("stationreg-result" version 1, shared formats.md) and the matches CSV.
+#include <cmath>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "core/common/atomic_file.h"
+#include "core/common/error.h"
+#include "core/pipeline/pipeline.h"
+
+namespace stationreg {
+namespace {
+
+using nlohmann::json;
+
+json MatJson(const Mat4& m) { return json(RowMajor(m)); }
+
+json PoseErrorJson(const PoseError& e) {
+  return {{"rotation_error_deg", e.rotation_error_deg},
+          {"translation_error_m", e.translation_error_m},
+          {"deviation_deg", {{"x", e.deviation_x_deg}, {"y", e.deviation_y_deg}, {"z", e.deviation_z_deg}}}};
+}
+
+json PairJson(const PairResult& p) {
+  json j;
+  j["target"] = p.target;
+  j["source"] = p.source;
+  j["status"] = p.ok ? "ok" : "failed";
+  if (!p.ok) j["reason"] = p.reason.empty() ? std::string("registration failed") : p.reason;
+  // A failed pair carries no transform anywhere: nothing in it may be taken for a result.
+  if (p.ok) j["target_from_source"] = MatJson(p.target_from_source);
+  if (!p.coarse_method.empty()) j["coarse_method"] = p.coarse_method;
+  const bool coarse_used = p.ok && (p.coarse_method == "photos");
+  if (p.coarse) {
+    const CoarseResult& c = *p.coarse;
+    json cj = {{"matches", c.matches},
+               {"correspondences", c.correspondences},
+               {"inliers", c.inliers},
+               {"rmse_m", c.rmse_m},
+               {"dropped_no_point", c.dropped_no_point},
+               {"dropped_discontinuity", c.dropped_discontinuity},
+               {"iterations", c.iterations},
+               {"success", c.success}};
+    if (!c.success && !c.reason.empty()) cj["reason"] = c.reason;
+    if (coarse_used && c.success) cj["target_from_source"] = MatJson(c.target_from_source);
+    j["coarse"] = cj;
+  }
+  if (p.plane_coarse) {
+    const PlaneCoarseResult& c = *p.plane_coarse;
+    json cj = {{"agreement", c.agreement}, {"hypotheses", c.hypotheses}, {"success", c.success}};
+    if (!c.success && !c.reason.empty()) cj["reason"] = c.reason;
+    if (p.ok && p.coarse_method == "planes" && c.success) cj["target_from_source"] = MatJson(c.target_from_source);
+    j["plane_coarse"] = cj;
+  }
+  if (p.fine) {
+    const FineResult& f = *p.fine;
+    json fj;
+    fj["plane_pairs"] = f.plane_pairs.size();
+    fj["used_plane_pairs"] = f.used_plane_pairs;
+    if (f.has_corner) fj["corner"] = {f.corner.x(), f.corner.y(), f.corner.z()};
+    fj["rmse_m"] = f.rmse_m;
+    fj["rmse_before_m"] = f.rmse_before_m;
+    fj["axis_strength"] = {f.axis_strength[0], f.axis_strength[1], f.axis_strength[2]};
+    fj["rotation_strength"] = {f.rotation_strength[0], f.rotation_strength[1], f.rotation_strength[2]};
+    fj["icp_applied"] = f.icp_applied;
+    fj["success"] = f.success;
+    if (!f.success && !f.reason.empty()) fj["reason"] = f.reason;
+    if (!f.notes.empty()) fj["notes"] = f.notes;
+    json list = json::array();
+    for (const PlanePair& pp : f.plane_pairs) {
+      list.push_back({{"target_plane", pp.target_plane},
+                      {"source_plane", pp.source_plane},
+                      {"angle_deg", pp.angle_deg},
+                      {"offset_m", pp.offset_m},
+                      {"overlap", pp.overlap},
+                      {"used", pp.used},
+                      {"rejected", pp.rejected}});
+    }
+    fj["plane_pair_list"] = list;
+    if (f.has_corner) fj["corner_pairs"] = {f.corner_pairs[0], f.corner_pairs[1], f.corner_pairs[2]};
+    j["fine"] = fj;
+  }
+  if (p.evaluation) j["evaluation"] = PoseErrorJson(*p.evaluation);
+  if (p.coarse_evaluation) j["coarse_evaluation"] = PoseErrorJson(*p.coarse_evaluation);
+  if (!p.notes.empty()) j["notes"] = p.notes;
+  if (p.overlap >= 0) j["overlap"] = p.overlap;
+  if (p.flagged) j["flagged"] = true;
+  j["seconds"] = p.seconds;
+  return j;
+}
+
+// Reading: every key is checked; a wrong type names the file and the key.
+struct Reader {
+  std::string file;
+
+  [[noreturn]] void Fail(const std::string& where, const std::string& what) const {
+    throw InputError(file + ": " + where + ": " + what);
+  }
+  const json& Need(const json& o, const char* key, const std::string& where) const {
+    if (!o.is_object() || !o.contains(key)) Fail(where, std::string("missing key '") + key + "'");
+    return o.at(key);
+  }
+  double Num(const json& v, const std::string& where) const {
+    if (!v.is_number()) Fail(where, "expected a number");
+    return v.get<double>();
+  }
+  int Int(const json& v, const std::string& where) const {
+    if (!v.is_number_integer()) Fail(where, "expected an integer");
+    return v.get<int>();
+  }
+  bool Bool(const json& v, const std::string& where) const {
+    if (!v.is_boolean()) Fail(where, "expected true or false");
+    return v.get<bool>();
+  }
+  std::string Str(const json& v, const std::string& where) const {
+    if (!v.is_string()) Fail(where, "expected a string");
+    return v.get<std::string>();
+  }
+  Mat4 Matrix(const json& v, const std::string& where) const {
+    if (!v.is_array() || v.size() != 16) Fail(where, "expected a 4x4 matrix as 16 numbers");
+    std::vector<double> m;
+    for (const auto& x : v) m.push_back(Num(x, where));
+    const Mat4 M = Mat4FromRowMajor(m);
+    if (!IsRigid(M, 1e-3)) Fail(where, "the matrix is not a rigid transform");
+    return M;
+  }
+  std::array<double, 3> Triple(const json& v, const std::string& where) const {
+    if (!v.is_array() || v.size() != 3) Fail(where, "expected 3 numbers");
+    return {Num(v[0], where), Num(v[1], where), Num(v[2], where)};
+  }
+  PoseError Error(const json& v, const std::string& where) const {
+    PoseError e;
+    e.rotation_error_deg = Num(Need(v, "rotation_error_deg", where), where + ".rotation_error_deg");
+    e.translation_error_m = Num(Need(v, "translation_error_m", where), where + ".translation_error_m");
+    if (v.contains("deviation_deg")) {
+      const json& d = v["deviation_deg"];
+      e.deviation_x_deg = Num(Need(d, "x", where), where + ".deviation_deg.x");
+      e.deviation_y_deg = Num(Need(d, "y", where), where + ".deviation_deg.y");
+      e.deviation_z_deg = Num(Need(d, "z", where), where + ".deviation_deg.z");
+    }
+    return e;
+  }
+  std::vector<std::string> Strings(const json& v, const std::string& where) const {
+    if (!v.is_array()) Fail(where, "expected a list of strings");
+    std::vector<std::string> out;
+    for (const auto& s : v) out.push_back(Str(s, where));
+    return out;
+  }
+};
+
+PairResult ReadPair(const Reader& rd, const json& j, const std::string& where) {
+  PairResult p;
+  p.target = rd.Str(rd.Need(j, "target", where), where + ".target");
+  p.source = rd.Str(rd.Need(j, "source", where), where + ".source");
+  const std::string status = rd.Str(rd.Need(j, "status", where), where + ".status");
+  if (status != "ok" && status != "failed") rd.Fail(where + ".status", "expected \"ok\" or \"failed\"");
+  p.ok = status == "ok";
+  if (j.contains("reason")) p.reason = rd.Str(j["reason"], where + ".reason");
+  if (p.ok) p.target_from_source = rd.Matrix(rd.Need(j, "target_from_source", where), where + ".target_from_source");
+  if (j.contains("coarse_method")) p.coarse_method = rd.Str(j["coarse_method"], where + ".coarse_method");
+  if (j.contains("coarse")) {
+    const json& c = j["coarse"];
+    const std::string w = where + ".coarse";
+    CoarseResult r;
+    r.matches = rd.Int(rd.Need(c, "matches", w), w + ".matches");
+    r.correspondences = rd.Int(rd.Need(c, "correspondences", w), w + ".correspondences");
+    r.inliers = rd.Int(rd.Need(c, "inliers", w), w + ".inliers");
+    r.rmse_m = rd.Num(rd.Need(c, "rmse_m", w), w + ".rmse_m");
+    if (c.contains("dropped_no_point")) r.dropped_no_point = rd.Int(c["dropped_no_point"], w + ".dropped_no_point");
+    if (c.contains("dropped_discontinuity"))
+      r.dropped_discontinuity = rd.Int(c["dropped_discontinuity"], w + ".dropped_discontinuity");
+    if (c.contains("iterations")) r.iterations = rd.Int(c["iterations"], w + ".iterations");
+    r.success = c.contains("success") ? rd.Bool(c["success"], w + ".success") : c.contains("target_from_source");
+    if (c.contains("reason")) r.reason = rd.Str(c["reason"], w + ".reason");
+    if (c.contains("target_from_source")) r.target_from_source = rd.Matrix(c["target_from_source"], w + ".target_from_source");
+    p.coarse = r;
+  }
+  if (j.contains("plane_coarse")) {
+    const json& c = j["plane_coarse"];
+    const std::string w = where + ".plane_coarse";
+    PlaneCoarseResult r;
+    r.agreement = rd.Num(rd.Need(c, "agreement", w), w + ".agreement");
+    r.hypotheses = rd.Int(rd.Need(c, "hypotheses", w), w + ".hypotheses");
+    r.success = rd.Bool(rd.Need(c, "success", w), w + ".success");
+    if (c.contains("reason")) r.reason = rd.Str(c["reason"], w + ".reason");
+    if (c.contains("target_from_source")) r.target_from_source = rd.Matrix(c["target_from_source"], w + ".target_from_source");
+    p.plane_coarse = r;
+  }
+  if (j.contains("fine")) {
+    const json& f = j["fine"];
+    const std::string w = where + ".fine";
+    FineResult r;
+    r.used_plane_pairs = rd.Int(rd.Need(f, "used_plane_pairs", w), w + ".used_plane_pairs");
+    if (f.contains("corner")) {
+      const auto c = rd.Triple(f["corner"], w + ".corner");
+      r.has_corner = true;
+      r.corner = Eigen::Vector3d(c[0], c[1], c[2]);
+    }
+    r.rmse_m = rd.Num(rd.Need(f, "rmse_m", w), w + ".rmse_m");
+    if (f.contains("rmse_before_m")) r.rmse_before_m = rd.Num(f["rmse_before_m"], w + ".rmse_before_m");
+    if (f.contains("axis_strength")) r.axis_strength = rd.Triple(f["axis_strength"], w + ".axis_strength");
+    if (f.contains("rotation_strength")) r.rotation_strength = rd.Triple(f["rotation_strength"], w + ".rotation_strength");
+    if (f.contains("icp_applied")) r.icp_applied = rd.Bool(f["icp_applied"], w + ".icp_applied");
+    r.success = f.contains("success") ? rd.Bool(f["success"], w + ".success") : p.ok;
+    if (f.contains("reason")) r.reason = rd.Str(f["reason"], w + ".reason");
+    if (f.contains("notes")) r.notes = rd.Strings(f["notes"], w + ".notes");
+    if (f.contains("plane_pair_list")) {
+      const json& list = f["plane_pair_list"];
+      if (!list.is_array()) rd.Fail(w + ".plane_pair_list", "expected a list");
+      for (size_t i = 0; i < list.size(); ++i) {
+        const std::string wi = w + ".plane_pair_list[" + std::to_string(i) + "]";
+        PlanePair pp;
+        pp.target_plane = rd.Int(rd.Need(list[i], "target_plane", wi), wi + ".target_plane");
+        pp.source_plane = rd.Int(rd.Need(list[i], "source_plane", wi), wi + ".source_plane");
+        pp.angle_deg = rd.Num(rd.Need(list[i], "angle_deg", wi), wi + ".angle_deg");
+        pp.offset_m = rd.Num(rd.Need(list[i], "offset_m", wi), wi + ".offset_m");
+        pp.overlap = rd.Num(rd.Need(list[i], "overlap", wi), wi + ".overlap");
+        pp.used = rd.Bool(rd.Need(list[i], "used", wi), wi + ".used");
+        pp.rejected = rd.Bool(rd.Need(list[i], "rejected", wi), wi + ".rejected");
+        r.plane_pairs.push_back(pp);
+      }
+    } else if (f.contains("plane_pairs")) {
+      // Only the count is known (a file from another writer).
+      r.plane_pairs.resize(static_cast<size_t>(std::max(0, rd.Int(f["plane_pairs"], w + ".plane_pairs"))));
+    }
+    if (f.contains("corner_pairs")) {
+      const auto c = rd.Triple(f["corner_pairs"], w + ".corner_pairs");
+      r.corner_pairs = {static_cast<int>(c[0]), static_cast<int>(c[1]), static_cast<int>(c[2])};
+    }
+    if (p.ok) r.target_from_source = p.target_from_source;
+    p.fine = r;
+  }
+  if (j.contains("evaluation")) p.evaluation = rd.Error(j["evaluation"], where + ".evaluation");
+  if (j.contains("coarse_evaluation")) p.coarse_evaluation = rd.Error(j["coarse_evaluation"], where + ".coarse_evaluation");
+  if (j.contains("notes")) p.notes = rd.Strings(j["notes"], where + ".notes");
+  if (j.contains("overlap")) p.overlap = rd.Num(j["overlap"], where + ".overlap");
+  if (j.contains("flagged")) p.flagged = rd.Bool(j["flagged"], where + ".flagged");
+  if (j.contains("seconds")) p.seconds = rd.Num(j["seconds"], where + ".seconds");
+  return p;
+}
+
+}  // namespace
+
+bool ProjectResult::AllOk() const {
+  for (const auto& p : pairs)
+    if (!p.ok) return false;
+  for (const auto& [id, s] : stations)
+    if (s.status == "unregistered") return false;
+  return true;
+}
+
+std::string ResultToJson(const ProjectResult& result) {
+  json j;
+  j["format"] = "stationreg-result";
+  j["version"] = 1;
+  if (!result.reference.empty()) j["reference"] = result.reference;
+  json stations = json::object();
+  for (const auto& [id, s] : result.stations) {
+    json sj;
+    if (s.world_from_station && s.status != "unregistered") sj["world_from_station"] = MatJson(*s.world_from_station);
+    sj["status"] = s.status;
+    if (!s.reason.empty()) sj["reason"] = s.reason;
+    stations[id] = sj;
+  }
+  j["stations"] = stations;
+  json pairs = json::array();
+  for (const auto& p : result.pairs) pairs.push_back(PairJson(p));
+  j["pairs"] = pairs;
+  if (!result.loops.empty()) {
+    json loops = json::array();
+    for (const auto& l : result.loops) {
+      loops.push_back({{"stations", l.stations},
+                       {"rotation_error_before_deg", l.rotation_error_before_deg},
+                       {"translation_error_before_m", l.translation_error_before_m},
+                       {"rotation_error_after_deg", l.rotation_error_after_deg},
+                       {"translation_error_after_m", l.translation_error_after_m},
+                       {"consistent", l.consistent}});
+    }
+    j["loops"] = loops;
+  }
+  return j.dump(2) + "\n";
+}
+
+void WriteResultJson(const std::string& path, const ProjectResult& result) {
+  const std::string text = ResultToJson(result);
+  WriteFileAtomically(path, [&](std::ostream& out) { out << text; });
+}
+
+ProjectResult ReadResultJson(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw InputError(path + ": cannot open the result file");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  json j;
+  try {
+    j = json::parse(ss.str());
+  } catch (const json::parse_error& e) {
+    throw InputError(path + ": not valid JSON (" + std::string(e.what()) + ")");
+  }
+  Reader rd{path};
+  if (!j.is_object()) rd.Fail("top level", "expected an object");
+  if (rd.Str(rd.Need(j, "format", "top level"), "format") != "stationreg-result")
+    rd.Fail("format", "expected \"stationreg-result\"");
+  if (rd.Int(rd.Need(j, "version", "top level"), "version") != 1) rd.Fail("version", "only version 1 is known");
+  ProjectResult r;
+  if (j.contains("reference")) r.reference = rd.Str(j["reference"], "reference");
+  const json& stations = rd.Need(j, "stations", "top level");
+  if (!stations.is_object()) rd.Fail("stations", "expected an object keyed by station id");
+  for (auto it = stations.begin(); it != stations.end(); ++it) {
+    const std::string where = "stations." + it.key();
+    StationResult s;
+    s.status = rd.Str(rd.Need(it.value(), "status", where), where + ".status");
+    if (s.status != "reference" && s.status != "registered" && s.status != "unregistered")
+      rd.Fail(where + ".status", "expected \"reference\", \"registered\" or \"unregistered\"");
+    if (it.value().contains("world_from_station"))
+      s.world_from_station = rd.Matrix(it.value()["world_from_station"], where + ".world_from_station");
+    else if (s.status != "unregistered")
+      rd.Fail(where, "a " + s.status + " station needs 'world_from_station'");
+    if (it.value().contains("reason")) s.reason = rd.Str(it.value()["reason"], where + ".reason");
+    if (s.status == "reference" && r.reference.empty()) r.reference = it.key();
+    r.stations[it.key()] = s;
+  }
+  const json& pairs = rd.Need(j, "pairs", "top level");
+  if (!pairs.is_array()) rd.Fail("pairs", "expected a list");
+  for (size_t i = 0; i < pairs.size(); ++i) r.pairs.push_back(ReadPair(rd, pairs[i], "pairs[" + std::to_string(i) + "]"));
+  if (j.contains("loops")) {
+    const json& loops = j["loops"];
+    if (!loops.is_array()) rd.Fail("loops", "expected a list");
+    for (size_t i = 0; i < loops.size(); ++i) {
+      const std::string w = "loops[" + std::to_string(i) + "]";
+      LoopResult l;
+      l.stations = rd.Strings(rd.Need(loops[i], "stations", w), w + ".stations");
+      l.rotation_error_before_deg = rd.Num(rd.Need(loops[i], "rotation_error_before_deg", w), w);
+      l.translation_error_before_m = rd.Num(rd.Need(loops[i], "translation_error_before_m", w), w);
+      l.rotation_error_after_deg = rd.Num(rd.Need(loops[i], "rotation_error_after_deg", w), w);
+      l.translation_error_after_m = rd.Num(rd.Need(loops[i], "translation_error_after_m", w), w);
+      l.consistent = rd.Bool(rd.Need(loops[i], "consistent", w), w + ".consistent");
+      r.loops.push_back(l);
+    }
+  }
+  return r;
+}
+
+namespace {
+std::string CsvField(const std::string& s) {
+  if (s.find_first_of(",\"\n\r") == std::string::npos) return s;
+  std::string q = "\"";
+  for (char c : s) q += c == '"' ? std::string("\"\"") : std::string(1, c);
+  return q + "\"";
+}
+}  // namespace
+
+std::string MatchesCsv(const ProjectResult& result) {
+  std::string out = "target_image,target_x,target_y,source_image,source_x,source_y,inlier,target,source\n";
+  char buf[160];
+  for (const auto& p : result.pairs) {
+    if (!p.coarse) continue;
+    for (const ImageMatch& m : p.coarse->image_matches) {
+      std::snprintf(buf, sizeof(buf), "%d,%.3f,%.3f,%d,%.3f,%.3f,%d,", m.target_image, m.target_x, m.target_y,
+                    m.source_image, m.source_x, m.source_y, m.inlier ? 1 : 0);
+      out += buf;
+      out += CsvField(p.target);
+      out += ',';
+      out += CsvField(p.source);
+      out += '\n';
+    }
+  }
+  return out;
+}
+
+void WriteMatchesCsv(const std::string& path, const ProjectResult& result) {
+  const std::string text = MatchesCsv(result);
+  WriteFileAtomically(path, [&](std::ostream& out) { out << text; });
+}
+
+}  // namespace stationreg
