@@ -7,7 +7,7 @@
 
 #include "core/common/error.h"
 #include "core/pipeline/pipeline.h"
-#include "test_support.h"
+#include "tests/test_support.h"
 
 namespace stationreg {
 namespace {

@@ -1,0 +1,562 @@
+#include "core/pipeline/export.h"
+
+#include <algorithm>
+#include <charconv>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <ctime>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <memory>
+#include <sstream>
+
+#include "core/common/atomic_file.h"
+#include "core/common/error.h"
+#include "core/io/project_io.h"
+
+namespace stationreg {
+namespace {
+
+// One point as it goes to the writers: world position in double, colour, station.
+struct OutPoint {
+  double x, y, z;
+  Rgb rgb;
+  uint16_t intensity;
+};
+
+std::string Lower(std::string s) {
+  for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return s;
+}
+
+template <typename T>
+void Put(std::string& buf, T v) {
+  char b[sizeof(T)];
+  std::memcpy(b, &v, sizeof(T));
+  buf.append(b, sizeof(T));
+}
+
+class Writer {
+ public:
+  virtual ~Writer() = default;
+  virtual void Begin(std::ofstream& out) = 0;
+  // A batch of points of one station.
+  virtual void Write(std::ofstream& out, const std::vector<OutPoint>& pts, int station) = 0;
+  virtual void Finish(std::ofstream& out, size_t count) = 0;
+};
+
+// Headers whose point count is known only at the end are written at a fixed length and rewritten
+// in place; a comment line absorbs the difference.
+std::string PadTo(const std::string& head_before_pad, const std::string& pad_prefix, const std::string& rest,
+                  size_t length) {
+  std::string s = head_before_pad + pad_prefix;
+  const size_t used = s.size() + 1 + rest.size();
+  if (used < length) s.append(length - used, ' ');
+  s += "\n";
+  s += rest;
+  return s;
+}
+
+class PlyWriter : public Writer {
+ public:
+  PlyWriter(const std::vector<ExportStation>& stations, bool use_double)
+      : stations_(stations), double_(use_double) {
+    int max_index = 0;
+    for (const auto& s : stations) max_index = std::max(max_index, s.index);
+    ushort_ = max_index > 255;
+  }
+  void Begin(std::ofstream& out) override {
+    header_length_ = Header(0, 0).size() + 32;
+    const std::string h = Header(0, header_length_);
+    out.write(h.data(), static_cast<std::streamsize>(h.size()));
+  }
+  void Write(std::ofstream& out, const std::vector<OutPoint>& pts, int station) override {
+    std::string buf;
+    buf.reserve(pts.size() * (double_ ? 29 : 17));
+    for (const OutPoint& p : pts) {
+      if (double_) {
+        Put(buf, p.x);
+        Put(buf, p.y);
+        Put(buf, p.z);
+      } else {
+        Put(buf, static_cast<float>(p.x));
+        Put(buf, static_cast<float>(p.y));
+        Put(buf, static_cast<float>(p.z));
+      }
+      buf.append(reinterpret_cast<const char*>(p.rgb.data()), 3);
+      if (ushort_) Put(buf, static_cast<uint16_t>(station));
+      else Put(buf, static_cast<uint8_t>(station));
+    }
+    out.write(buf.data(), static_cast<std::streamsize>(buf.size()));
+  }
+  void Finish(std::ofstream& out, size_t count) override {
+    const std::string h = Header(count, header_length_);
+    if (h.size() != header_length_) throw std::logic_error("PLY header length changed");
+    out.seekp(0);
+    out.write(h.data(), static_cast<std::streamsize>(h.size()));
+  }
+
+ private:
+  std::string Header(size_t count, size_t length) const {
+    std::ostringstream a;
+    a << "ply\nformat binary_little_endian 1.0\ncomment StationReg merged cloud, world frame, metres\n";
+    for (const auto& s : stations_) a << "comment station " << s.index << " " << s.id << "\n";
+    std::ostringstream b;
+    const char* t = double_ ? "double" : "float";
+    b << "element vertex " << count << "\nproperty " << t << " x\nproperty " << t << " y\nproperty " << t
+      << " z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nproperty "
+      << (ushort_ ? "ushort" : "uchar") << " station\nend_header\n";
+    return PadTo(a.str(), "comment", b.str(), length);
+  }
+  const std::vector<ExportStation>& stations_;
+  bool double_ = false, ushort_ = false;
+  size_t header_length_ = 0;
+};
+
+class PcdWriter : public Writer {
+ public:
+  void Begin(std::ofstream& out) override {
+    header_length_ = Header(0, 0).size() + 32;
+    const std::string h = Header(0, header_length_);
+    out.write(h.data(), static_cast<std::streamsize>(h.size()));
+  }
+  void Write(std::ofstream& out, const std::vector<OutPoint>& pts, int station) override {
+    std::string buf;
+    buf.reserve(pts.size() * 18);
+    for (const OutPoint& p : pts) {
+      Put(buf, static_cast<float>(p.x));
+      Put(buf, static_cast<float>(p.y));
+      Put(buf, static_cast<float>(p.z));
+      const uint32_t packed = (uint32_t(p.rgb[0]) << 16) | (uint32_t(p.rgb[1]) << 8) | uint32_t(p.rgb[2]);
+      Put(buf, packed);
+      Put(buf, static_cast<uint16_t>(station));
+    }
+    out.write(buf.data(), static_cast<std::streamsize>(buf.size()));
+  }
+  void Finish(std::ofstream& out, size_t count) override {
+    const std::string h = Header(count, header_length_);
+    if (h.size() != header_length_) throw std::logic_error("PCD header length changed");
+    out.seekp(0);
+    out.write(h.data(), static_cast<std::streamsize>(h.size()));
+  }
+
+ private:
+  static std::string Header(size_t count, size_t length) {
+    std::ostringstream b;
+    b << "VERSION 0.7\nFIELDS x y z rgb station\nSIZE 4 4 4 4 2\nTYPE F F F F U\nCOUNT 1 1 1 1 1\nWIDTH "
+      << count << "\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS " << count << "\nDATA binary\n";
+    return PadTo("", "# .PCD v0.7 - Point Cloud Data file format (StationReg merged cloud)", b.str(), length);
+  }
+  size_t header_length_ = 0;
+};
+
+class XyzWriter : public Writer {
+ public:
+  void Begin(std::ofstream&) override {}
+  void Write(std::ofstream& out, const std::vector<OutPoint>& pts, int) override {
+    std::string buf;
+    buf.reserve(pts.size() * 40);
+    char tmp[64];
+    for (const OutPoint& p : pts) {
+      for (double v : {p.x, p.y, p.z}) {
+        auto r = std::to_chars(tmp, tmp + sizeof(tmp), v, std::chars_format::fixed, 4);
+        buf.append(tmp, r.ptr);
+        buf += ' ';
+      }
+      for (int c = 0; c < 3; ++c) {
+        auto r = std::to_chars(tmp, tmp + sizeof(tmp), static_cast<int>(p.rgb[c]));
+        buf.append(tmp, r.ptr);
+        buf += c < 2 ? ' ' : '\n';
+      }
+    }
+    out.write(buf.data(), static_cast<std::streamsize>(buf.size()));
+  }
+  void Finish(std::ofstream&, size_t) override {}
+};
+
+// LAS 1.4, point data record format 7 (36 bytes: xyz, intensity, returns, flags, class, user data,
+// scan angle, point source, GPS time, RGB).
+class LasWriter : public Writer {
+ public:
+  explicit LasWriter(const Vec3& offset) : offset_(offset) {
+    lo_ = Vec3::Constant(std::numeric_limits<double>::infinity());
+    hi_ = -lo_;
+  }
+  static constexpr double kScale = 0.001;
+  static constexpr uint16_t kHeaderSize = 375;
+  static constexpr uint16_t kRecordLength = 36;
+
+  void Begin(std::ofstream& out) override {
+    const std::string h = Header(0);
+    out.write(h.data(), static_cast<std::streamsize>(h.size()));
+  }
+  void Write(std::ofstream& out, const std::vector<OutPoint>& pts, int station) override {
+    std::string buf;
+    buf.reserve(pts.size() * kRecordLength);
+    for (const OutPoint& p : pts) {
+      const double v[3] = {p.x, p.y, p.z};
+      int32_t q[3];
+      for (int k = 0; k < 3; ++k) {
+        const double s = std::round((v[k] - offset_[k]) / kScale);
+        if (!(std::abs(s) < 2147483647.0)) {
+          throw InputError("LAS: a point lies more than 2147 km from the file's offset; use PLY or PCD");
+        }
+        q[k] = static_cast<int32_t>(s);
+        const double back = q[k] * kScale + offset_[k];
+        lo_[k] = std::min(lo_[k], back);
+        hi_[k] = std::max(hi_[k], back);
+      }
+      Put(buf, q[0]);
+      Put(buf, q[1]);
+      Put(buf, q[2]);
+      Put(buf, p.intensity);
+      Put(buf, static_cast<uint8_t>(0x11));  // return 1 of 1
+      Put(buf, static_cast<uint8_t>(0));     // classification flags, channel, scan direction, edge
+      Put(buf, static_cast<uint8_t>(0));     // classification: created, never classified
+      Put(buf, static_cast<uint8_t>(0));     // user data
+      Put(buf, static_cast<int16_t>(0));     // scan angle
+      Put(buf, static_cast<uint16_t>(station));  // point source ID
+      Put(buf, 0.0);                         // GPS time
+      for (int c = 0; c < 3; ++c) Put(buf, static_cast<uint16_t>(p.rgb[c] * 257));
+    }
+    out.write(buf.data(), static_cast<std::streamsize>(buf.size()));
+  }
+  void Finish(std::ofstream& out, size_t count) override {
+    const std::string h = Header(count);
+    out.seekp(0);
+    out.write(h.data(), static_cast<std::streamsize>(h.size()));
+  }
+
+ private:
+  std::string Header(uint64_t count) const {
+    std::string h;
+    h.append("LASF", 4);
+    Put(h, static_cast<uint16_t>(0));   // file source ID
+    Put(h, static_cast<uint16_t>(16));  // global encoding: WKT (required for formats 6-10)
+    h.append(16, '\0');                 // project GUID
+    Put(h, static_cast<uint8_t>(1));
+    Put(h, static_cast<uint8_t>(4));
+    auto fixed = [&](const std::string& s, size_t n) {
+      std::string f = s.substr(0, n);
+      f.resize(n, '\0');
+      h += f;
+    };
+    fixed("StationReg merge", 32);
+    fixed(std::string("StationReg ") + STATIONREG_VERSION, 32);
+    const std::time_t now = std::time(nullptr);
+    std::tm tm{};
+    gmtime_r(&now, &tm);
+    Put(h, static_cast<uint16_t>(tm.tm_yday + 1));
+    Put(h, static_cast<uint16_t>(tm.tm_year + 1900));
+    Put(h, kHeaderSize);
+    Put(h, static_cast<uint32_t>(kHeaderSize));  // offset to point data (no VLRs)
+    Put(h, static_cast<uint32_t>(0));            // number of VLRs
+    Put(h, static_cast<uint8_t>(7));
+    Put(h, kRecordLength);
+    Put(h, static_cast<uint32_t>(0));  // legacy point count: 0 for formats 6-10
+    for (int i = 0; i < 5; ++i) Put(h, static_cast<uint32_t>(0));
+    for (int i = 0; i < 3; ++i) Put(h, kScale);
+    for (int i = 0; i < 3; ++i) Put(h, offset_[i]);
+    const bool any = count > 0;
+    for (int i = 0; i < 3; ++i) {
+      Put(h, any ? hi_[i] : 0.0);
+      Put(h, any ? lo_[i] : 0.0);
+    }
+    Put(h, static_cast<uint64_t>(0));  // start of waveform data
+    Put(h, static_cast<uint64_t>(0));  // start of first EVLR
+    Put(h, static_cast<uint32_t>(0));  // number of EVLRs
+    Put(h, count);
+    Put(h, count);  // all points are first returns
+    for (int i = 1; i < 15; ++i) Put(h, static_cast<uint64_t>(0));
+    if (h.size() != kHeaderSize) throw std::logic_error("LAS header size");
+    return h;
+  }
+  Vec3 offset_, lo_, hi_;
+};
+
+// Open-addressing map from voxel key to the best point so far (closest to its scanner).
+class VoxelWinners {
+ public:
+  struct Slot {
+    uint64_t key;
+    float dist;
+    uint32_t point;
+    uint16_t station;
+  };
+  static constexpr uint64_t kEmpty = ~uint64_t(0);
+
+  void Offer(uint64_t key, float dist, uint16_t station, uint32_t point) {
+    if ((size_ + 1) * 10 > slots_.size() * 7) Grow();
+    size_t i = Hash(key) & (slots_.size() - 1);
+    while (true) {
+      Slot& s = slots_[i];
+      if (s.key == kEmpty) {
+        s = {key, dist, point, station};
+        ++size_;
+        return;
+      }
+      if (s.key == key) {
+        if (dist < s.dist || (dist == s.dist && (station < s.station || (station == s.station && point < s.point))))
+          s = {key, dist, point, station};
+        return;
+      }
+      i = (i + 1) & (slots_.size() - 1);
+    }
+  }
+  size_t size() const { return size_; }
+  const std::vector<Slot>& slots() const { return slots_; }
+  void Clear() { std::vector<Slot>().swap(slots_); size_ = 0; }
+
+ private:
+  static uint64_t Hash(uint64_t k) {
+    k ^= k >> 33;
+    k *= 0xff51afd7ed558ccdULL;
+    k ^= k >> 33;
+    k *= 0xc4ceb9fe1a85ec53ULL;
+    k ^= k >> 33;
+    return k;
+  }
+  void Grow() {
+    std::vector<Slot> old;
+    old.swap(slots_);
+    slots_.assign(old.empty() ? 1 << 16 : old.size() * 2, Slot{kEmpty, 0, 0, 0});
+    size_ = 0;
+    for (const Slot& s : old)
+      if (s.key != kEmpty) Offer(s.key, s.dist, s.station, s.point);
+  }
+  std::vector<Slot> slots_;
+  size_t size_ = 0;
+};
+
+uint64_t VoxelKey(const Eigen::Vector3d& p, double voxel) {
+  constexpr int64_t kHalf = int64_t(1) << 20;
+  uint64_t key = 0;
+  for (int k = 0; k < 3; ++k) {
+    const double c = std::floor(p[k] / voxel);
+    if (!(c >= -kHalf && c < kHalf)) {
+      throw InputError("export --voxel: the site spans more than 2^21 voxels along an axis; use a larger voxel");
+    }
+    key = (key << 21) | static_cast<uint64_t>(static_cast<int64_t>(c) + kHalf);
+  }
+  return key;
+}
+
+void FreeCloud(Cloud& c) { c = Cloud(); }
+
+std::unique_ptr<Writer> MakeWriter(MergedFormat f, const std::vector<ExportStation>& stations) {
+  double far = 0;
+  for (const auto& s : stations) far = std::max(far, s.world_from_station.topRightCorner<3, 1>().cwiseAbs().maxCoeff());
+  switch (f) {
+    case MergedFormat::kPly:
+      // Floats keep millimetres to about 16 km from the origin.
+      return std::make_unique<PlyWriter>(stations, far > 10000.0);
+    case MergedFormat::kPcd:
+      return std::make_unique<PcdWriter>();
+    case MergedFormat::kXyz:
+      return std::make_unique<XyzWriter>();
+    case MergedFormat::kLas: {
+      Vec3 offset = Vec3::Zero();
+      if (!stations.empty()) {
+        const Vec3 t = stations.front().world_from_station.topRightCorner<3, 1>();
+        for (int k = 0; k < 3; ++k) offset[k] = std::round(t[k] / 1000.0) * 1000.0;
+      }
+      return std::make_unique<LasWriter>(offset);
+    }
+  }
+  throw std::logic_error("unknown format");
+}
+
+std::string Num(double v) {
+  char b[64];
+  std::snprintf(b, sizeof(b), "%.12g", v);
+  return b;
+}
+
+}  // namespace
+
+void ExportOptions::Check() const {
+  if (!(voxel_m >= 0) || !std::isfinite(voxel_m)) throw InputError("export: --voxel must be >= 0 metres");
+  texture.Check();
+}
+
+MergedFormat MergedFormatFor(const std::string& path) {
+  const std::string ext = Lower(std::filesystem::path(path).extension().string());
+  if (ext == ".ply") return MergedFormat::kPly;
+  if (ext == ".pcd") return MergedFormat::kPcd;
+  if (ext == ".xyz" || ext == ".txt") return MergedFormat::kXyz;
+  if (ext == ".las") return MergedFormat::kLas;
+  throw InputError(path + ": unknown output format '" + ext + "' (use .ply, .pcd, .xyz or .las)");
+}
+
+std::string MatrixPathFor(const std::string& out_path, const std::string& station_id) {
+  std::filesystem::path p(out_path);
+  std::string safe;
+  for (char c : station_id) safe += (std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_' || c == '.') ? c : '_';
+  return (p.parent_path() / (p.stem().string() + "." + safe + ".txt")).string();
+}
+
+void WriteMatrixText(const std::string& path, const Mat4& m) {
+  WriteFileAtomically(path, [&](std::ostream& out) {
+    for (int r = 0; r < 4; ++r) {
+      for (int c = 0; c < 4; ++c) out << (c ? " " : "") << Num(m(r, c));
+      out << "\n";
+    }
+  });
+}
+
+Vec3 StationOrigin(const Station& station) {
+  if (station.source.kind == CloudSource::Kind::kDepth && station.source.station_from_camera)
+    return station.source.station_from_camera->topRightCorner<3, 1>();
+  return Vec3::Zero();
+}
+
+ExportStats ExportStations(const std::vector<ExportStation>& stations, const StationCloudLoader& loader,
+                           const std::string& out_path, const ExportOptions& options, JobControl* job) {
+  options.Check();
+  const MergedFormat format = MergedFormatFor(out_path);
+  if (stations.empty()) throw InputError(out_path + ": no station to export");
+  ExportStats stats;
+  stats.per_station_written.assign(stations.size(), 0);
+  const size_t n_st = stations.size();
+  const bool dedup = options.voxel_m > 0;
+  const double passes = dedup ? 2.0 : 1.0;
+
+  // First pass of de-duplication: per voxel, the point closest to its own scanner.
+  std::vector<std::vector<bool>> keep(n_st);
+  if (dedup) {
+    VoxelWinners winners;
+    for (size_t s = 0; s < n_st; ++s) {
+      ReportProgress(job, s / (passes * n_st), "export: voxels of " + stations[s].id);
+      Cloud c = loader(stations[s].index, false);
+      keep[s].assign(c.size(), false);
+      const Mat4& W = stations[s].world_from_station;
+      const Mat3 R = W.topLeftCorner<3, 3>();
+      const Vec3 t = W.topRightCorner<3, 1>();
+      for (size_t i = 0; i < c.size(); ++i) {
+        const Vec3 p = c.positions[i].cast<double>();
+        const float d = static_cast<float>((p - stations[s].origin).norm());
+        winners.Offer(VoxelKey(R * p + t, options.voxel_m), d, static_cast<uint16_t>(s), static_cast<uint32_t>(i));
+      }
+      if (c.size() > std::numeric_limits<uint32_t>::max()) throw InputError(stations[s].id + ": cloud too large");
+    }
+    for (const auto& slot : winners.slots())
+      if (slot.key != VoxelWinners::kEmpty) keep[slot.station][slot.point] = true;
+    winners.Clear();
+  }
+
+  WriteFileAtomicallyByName(out_path, [&](const std::string& tmp) {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    if (!out) throw InputError(out_path + ": cannot write file (" + std::strerror(errno) + ")");
+    std::unique_ptr<Writer> writer = MakeWriter(format, stations);
+    writer->Begin(out);
+    size_t total = 0;
+    std::vector<OutPoint> batch;
+    constexpr size_t kBatch = 1 << 16;
+    batch.reserve(kBatch);
+    for (size_t s = 0; s < n_st; ++s) {
+      const ExportStation& st = stations[s];
+      ReportProgress(job, ((dedup ? 1.0 : 0.0) * n_st + s) / (passes * n_st), "export: " + st.id);
+      Cloud c = loader(st.index, true);
+      if (dedup && c.size() != keep[s].size()) {
+        throw InputError(st.id + ": the cloud changed while exporting (" + std::to_string(keep[s].size()) + " then " +
+                         std::to_string(c.size()) + " points)");
+      }
+      stats.points_read += c.size();
+      const Mat3 R = st.world_from_station.topLeftCorner<3, 3>();
+      const Vec3 t = st.world_from_station.topRightCorner<3, 1>();
+      float imax = 0;
+      for (float v : c.intensity) imax = std::max(imax, v);
+      // Intensities in [0, 1] are spread over the 16-bit range; larger ones are taken as counts.
+      const float iscale = imax <= 1.0f ? 65535.0f : 1.0f;
+      size_t written = 0;
+      for (size_t i = 0; i < c.size(); ++i) {
+        if (dedup && !keep[s][i]) continue;
+        const Vec3 p = R * c.positions[i].cast<double>() + t;
+        OutPoint o;
+        o.x = p.x();
+        o.y = p.y();
+        o.z = p.z();
+        o.rgb = c.HasColors() ? c.colors[i] : Rgb{128, 128, 128};
+        o.intensity = c.HasIntensity()
+                          ? static_cast<uint16_t>(std::clamp(std::round(c.intensity[i] * iscale), 0.0f, 65535.0f))
+                          : 0;
+        batch.push_back(o);
+        if (batch.size() == kBatch) {
+          writer->Write(out, batch, st.index);
+          batch.clear();
+          CheckCancel(job);
+        }
+        ++written;
+      }
+      if (!batch.empty()) writer->Write(out, batch, st.index);
+      batch.clear();
+      FreeCloud(c);
+      std::vector<bool>().swap(keep[s]);
+      stats.per_station_written[s] = written;
+      total += written;
+      if (!out) throw InputError(out_path + ": write failed (disk full or I/O error)");
+    }
+    writer->Finish(out, total);
+    out.flush();
+    if (!out) throw InputError(out_path + ": write failed (disk full or I/O error)");
+    stats.points_written = total;
+  });
+  stats.merged_bytes_in_memory = stats.points_written * (sizeof(Eigen::Vector3f) + sizeof(Rgb));
+  if (options.write_matrices) {
+    for (const ExportStation& st : stations) {
+      const std::string mp = MatrixPathFor(out_path, st.id);
+      WriteMatrixText(mp, st.world_from_station);
+      stats.matrix_files.push_back(mp);
+    }
+  }
+  ReportProgress(job, 1.0, "export: done");
+  return stats;
+}
+
+ExportStats ExportMergedCloud(const Project& project, const ProjectResult& result, const std::string& out_path,
+                              const ExportOptions& options, JobControl* job) {
+  options.Check();
+  for (const auto& [id, sr] : result.stations) {
+    if (project.FindStation(id) < 0) {
+      throw InputError("the result names station '" + id + "', which is not in the project " + project.path +
+                       ": is it the result of another project?");
+    }
+  }
+  std::vector<ExportStation> stations;
+  std::vector<std::string> skipped;
+  for (size_t i = 0; i < project.stations.size(); ++i) {
+    const Station& s = project.stations[i];
+    auto it = result.stations.find(s.id);
+    if (it == result.stations.end()) {
+      skipped.push_back(s.id + ": not in the result");
+      continue;
+    }
+    if (it->second.status == "unregistered" || !it->second.world_from_station) {
+      skipped.push_back(s.id + ": unregistered" + (it->second.reason.empty() ? "" : " (" + it->second.reason + ")"));
+      continue;
+    }
+    ExportStation e;
+    e.index = static_cast<int>(i);
+    e.id = s.id;
+    e.world_from_station = *it->second.world_from_station;
+    e.origin = StationOrigin(s);
+    stations.push_back(e);
+  }
+  if (stations.empty()) throw InputError(out_path + ": the result registers no station of " + project.path);
+  StationCloudLoader loader = [&](int index, bool colour) {
+    Station st = project.stations[index];  // a copy: the data is freed when it goes out of scope
+    LoadStationData(project, st, nullptr);
+    if (colour && !st.images.empty()) ColourStation(project, st, options.texture, nullptr);
+    Cloud c = std::move(st.cloud);
+    c.normals.clear();
+    c.normals.shrink_to_fit();
+    return c;
+  };
+  ExportStats stats = ExportStations(stations, loader, out_path, options, job);
+  stats.skipped = skipped;
+  return stats;
+}
+
+}  // namespace stationreg
