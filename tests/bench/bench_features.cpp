@@ -2,8 +2,10 @@
 //
 // Run (after `ninja -C BUILD bench_features`):
 //   BUILD/bench/bench_features [--data DIR] [--pairs FILE] [--hessian H] [--repeats N]
+//       [--intervals N] [--upright 0|1] [--extended 0|1] [--timing 0|1] [--peers 0|1]
 // defaults: --data ../shared/data/7scenes-redkitchen (beside the repo), --pairs ../shared/tools/pairs20.txt,
-// --hessian 200, --repeats 3.
+// --hessian 200, --repeats 3, SURF's default options, timing and peers on (--peers 0 measures SURF
+// and SIFT only).
 //
 // Matching protocol for every detector: brute-force 2-NN, ratio 0.8, mutual check (L2 for SURF and SIFT,
 // Hamming for ORB and AKAZE; SURF also requires the same Laplacian sign, as the product does). A match
@@ -167,13 +169,19 @@ int main(int argc, char** argv) {
   std::string data = (repo.parent_path() / "shared/data/7scenes-redkitchen").string();
   std::string pairs_file = (repo.parent_path() / "shared/tools/pairs20.txt").string();
   double hessian = 200.0;
-  int repeats = 3;
+  int repeats = 3, intervals = stationreg::SurfOptions().intervals;
+  bool timing = true, peers = true, upright = false, extended = false;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string k = argv[i];
     if (k == "--data") data = argv[i + 1];
     else if (k == "--pairs") pairs_file = argv[i + 1];
     else if (k == "--hessian") hessian = std::atof(argv[i + 1]);
     else if (k == "--repeats") repeats = std::max(1, std::atoi(argv[i + 1]));
+    else if (k == "--intervals") intervals = std::atoi(argv[i + 1]);
+    else if (k == "--timing") timing = std::atoi(argv[i + 1]) != 0;
+    else if (k == "--peers") peers = std::atoi(argv[i + 1]) != 0;
+    else if (k == "--upright") upright = std::atoi(argv[i + 1]) != 0;
+    else if (k == "--extended") extended = std::atoi(argv[i + 1]) != 0;
     else {
       std::fprintf(stderr, "unknown option %s\n", k.c_str());
       return 2;
@@ -209,6 +217,9 @@ int main(int argc, char** argv) {
          stationreg::SurfOptions opt;
          opt.hessian_threshold = hessian;
          opt.threads = threads;
+         opt.intervals = intervals;
+         opt.upright = upright;
+         opt.extended = extended;
          const auto s = stationreg::DetectAndDescribeSurf(g, opt);
          Features f;
          for (const auto& k : s.keypoints) {
@@ -237,6 +248,7 @@ int main(int argc, char** argv) {
   // scores[detector][bin] = per-pair scores
   std::vector<std::map<std::string, std::vector<Score>>> scores(detectors.size());
   std::map<std::string, Features> surf_cache;
+  if (!peers) detectors.resize(2);
   for (size_t d = 0; d < detectors.size(); ++d) {
     std::map<std::string, Features> feats;
     auto get = [&](const std::string& name) -> const Features& {
@@ -279,6 +291,7 @@ int main(int argc, char** argv) {
   }
   std::printf("\n\n");
 
+  if (!timing) return 0;
   // Timing: detection + description of one photo, medians over repeats.
   std::vector<cv::Mat> small;
   for (size_t k = 0; k < pairs.size() && small.size() < 4; k += std::max<size_t>(1, pairs.size() / 4))
