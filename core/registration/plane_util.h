@@ -1,0 +1,243 @@
+#pragma once
+// Private helpers of plane extraction and plane registration: a parallel loop whose results do not
+// depend on the thread count, an integer-cell hash grid for radius searches, least-squares plane
+// fits and 2D convex hulls.
+#include <Eigen/Core>
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <functional>
+#include <thread>
+#include <vector>
+
+namespace stationreg::planes_detail {
+
+inline int ResolveThreads(int requested) {
+  if (requested > 0) return requested;
+  const unsigned hc = std::thread::hardware_concurrency();
+  return hc == 0 ? 1 : static_cast<int>(hc);
+}
+
+// Calls fn(begin, end, chunk) over [0, n) split into contiguous chunks, one per thread. Callers
+// write results by index (or per chunk, merged in chunk order), so the outcome is independent of
+// the thread count.
+inline void ParallelFor(size_t n, int threads, const std::function<void(size_t, size_t, int)>& fn) {
+  threads = std::max(1, std::min<int>(threads, static_cast<int>((n + 4095) / 4096)));
+  if (threads <= 1) {
+    if (n > 0) fn(0, n, 0);
+    return;
+  }
+  std::vector<std::thread> pool;
+  const size_t step = (n + threads - 1) / threads;
+  for (int t = 0; t < threads; ++t) {
+    const size_t b = std::min(n, t * step), e = std::min(n, b + step);
+    if (b >= e) continue;
+    pool.emplace_back([&fn, b, e, t] { fn(b, e, t); });
+  }
+  for (auto& th : pool) th.join();
+}
+
+struct CellIndex {
+  int64_t x = 0, y = 0, z = 0;
+};
+
+inline uint64_t PackCell(int64_t x, int64_t y, int64_t z) {
+  const uint64_t m = (1ull << 21) - 1;
+  return ((static_cast<uint64_t>(x) & m) << 42) | ((static_cast<uint64_t>(y) & m) << 21) |
+         (static_cast<uint64_t>(z) & m);
+}
+
+inline uint64_t MixHash(uint64_t k) {
+  k ^= k >> 33;
+  k *= 0xff51afd7ed558ccdull;
+  k ^= k >> 33;
+  k *= 0xc4ceb9fe1a85ec53ull;
+  k ^= k >> 33;
+  return k;
+}
+
+// Open-addressing map from a packed cell to a value; no erase.
+class CellMap {
+ public:
+  void Reserve(size_t n) {
+    size_t cap = 16;
+    while (cap < 2 * n + 16) cap <<= 1;
+    keys_.assign(cap, kEmpty);
+    values_.assign(cap, 0);
+    mask_ = cap - 1;
+    size_ = 0;
+  }
+  // Returns a reference to the value of key, inserting `init` when absent.
+  uint32_t& Insert(uint64_t key, uint32_t init, bool* inserted = nullptr) {
+    if (2 * (size_ + 1) > keys_.size()) Grow();
+    size_t i = MixHash(key) & mask_;
+    while (keys_[i] != kEmpty && keys_[i] != key) i = (i + 1) & mask_;
+    if (keys_[i] == kEmpty) {
+      keys_[i] = key;
+      values_[i] = init;
+      ++size_;
+      if (inserted) *inserted = true;
+    } else if (inserted) {
+      *inserted = false;
+    }
+    return values_[i];
+  }
+  const uint32_t* Find(uint64_t key) const {
+    if (keys_.empty()) return nullptr;
+    size_t i = MixHash(key) & mask_;
+    while (keys_[i] != kEmpty) {
+      if (keys_[i] == key) return &values_[i];
+      i = (i + 1) & mask_;
+    }
+    return nullptr;
+  }
+  size_t size() const { return size_; }
+
+ private:
+  static constexpr uint64_t kEmpty = ~0ull;
+  void Grow() {
+    std::vector<uint64_t> k = std::move(keys_);
+    std::vector<uint32_t> v = std::move(values_);
+    Reserve(std::max<size_t>(16, k.size()));
+    for (size_t i = 0; i < k.size(); ++i)
+      if (k[i] != kEmpty) Insert(k[i], v[i]);
+  }
+  std::vector<uint64_t> keys_;
+  std::vector<uint32_t> values_;
+  size_t mask_ = 0, size_ = 0;
+};
+
+// Points bucketed by cubic cells of a fixed size; radius searches visit the 27 neighbouring cells
+// (the cell size must be at least the search radius).
+class PointGrid {
+ public:
+  PointGrid() = default;
+  PointGrid(const std::vector<Eigen::Vector3f>& pts, double cell) { Build(pts, cell); }
+
+  void Build(const std::vector<Eigen::Vector3f>& pts, double cell) {
+    cell_ = cell;
+    inv_ = 1.0 / cell;
+    const size_t n = pts.size();
+    std::vector<uint64_t> keys(n);
+    std::vector<uint32_t> cell_of(n);
+    map_.Reserve(n / 4 + 16);
+    std::vector<uint32_t> counts;
+    for (size_t i = 0; i < n; ++i) {
+      const CellIndex c = Cell(pts[i]);
+      bool ins = false;
+      uint32_t& slot = map_.Insert(PackCell(c.x, c.y, c.z), static_cast<uint32_t>(counts.size()), &ins);
+      if (ins) counts.push_back(0);
+      cell_of[i] = slot;
+      ++counts[slot];
+    }
+    start_.assign(counts.size() + 1, 0);
+    for (size_t c = 0; c < counts.size(); ++c) start_[c + 1] = start_[c] + counts[c];
+    items_.assign(n, 0);
+    std::vector<uint32_t> fill(start_.begin(), start_.end() - 1);
+    for (size_t i = 0; i < n; ++i) items_[fill[cell_of[i]]++] = static_cast<uint32_t>(i);
+  }
+
+  CellIndex Cell(const Eigen::Vector3f& p) const {
+    return {static_cast<int64_t>(std::floor(p.x() * inv_)), static_cast<int64_t>(std::floor(p.y() * inv_)),
+            static_cast<int64_t>(std::floor(p.z() * inv_))};
+  }
+  CellIndex Cell(const Eigen::Vector3d& p) const {
+    return {static_cast<int64_t>(std::floor(p.x() * inv_)), static_cast<int64_t>(std::floor(p.y() * inv_)),
+            static_cast<int64_t>(std::floor(p.z() * inv_))};
+  }
+
+  // Calls fn(point index) for every point in the 27 cells around p (a superset of the radius).
+  template <typename P, typename Fn>
+  void ForNeighbourCells(const P& p, Fn&& fn) const {
+    const CellIndex c = Cell(p);
+    for (int64_t dz = -1; dz <= 1; ++dz)
+      for (int64_t dy = -1; dy <= 1; ++dy)
+        for (int64_t dx = -1; dx <= 1; ++dx) {
+          const uint32_t* id = map_.Find(PackCell(c.x + dx, c.y + dy, c.z + dz));
+          if (!id) continue;
+          for (uint32_t k = start_[*id]; k < start_[*id + 1]; ++k) fn(items_[k]);
+        }
+  }
+  size_t CellCount() const { return start_.empty() ? 0 : start_.size() - 1; }
+  double cell() const { return cell_; }
+
+ private:
+  double cell_ = 1, inv_ = 1;
+  CellMap map_;
+  std::vector<uint32_t> start_, items_;
+};
+
+// Least-squares plane through points (PCA): unit normal (smallest eigenvector), centroid, and the
+// eigenvalues in increasing order. False for fewer than 3 points.
+struct PlaneFit {
+  Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();
+  Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
+  Eigen::Vector3d eigenvalues = Eigen::Vector3d::Zero();
+};
+
+template <typename GetPoint>
+bool FitPlane(size_t n, GetPoint&& get, PlaneFit* fit) {
+  if (n < 3) return false;
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (size_t i = 0; i < n; ++i) mean += get(i);
+  mean /= static_cast<double>(n);
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (size_t i = 0; i < n; ++i) {
+    const Eigen::Vector3d d = get(i) - mean;
+    cov += d * d.transpose();
+  }
+  cov /= static_cast<double>(n);
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(cov);
+  fit->normal = es.eigenvectors().col(0).normalized();
+  fit->centroid = mean;
+  fit->eigenvalues = es.eigenvalues();
+  return fit->normal.allFinite();
+}
+
+// Two unit vectors spanning the plane with normal n (right-handed with n).
+inline void PlaneBasis(const Eigen::Vector3d& n, Eigen::Vector3d* e1, Eigen::Vector3d* e2) {
+  const Eigen::Vector3d a = std::abs(n.x()) < 0.9 ? Eigen::Vector3d::UnitX() : Eigen::Vector3d::UnitY();
+  *e1 = n.cross(a).normalized();
+  *e2 = n.cross(*e1);
+}
+
+// Convex hull of 2D points (Andrew's monotone chain), counter-clockwise, no repeated end point.
+inline std::vector<Eigen::Vector2d> ConvexHull2D(std::vector<Eigen::Vector2d> p) {
+  std::sort(p.begin(), p.end(), [](const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
+    return a.x() < b.x() || (a.x() == b.x() && a.y() < b.y());
+  });
+  p.erase(std::unique(p.begin(), p.end()), p.end());
+  if (p.size() < 3) return p;
+  auto cross = [](const Eigen::Vector2d& o, const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
+    return (a.x() - o.x()) * (b.y() - o.y()) - (a.y() - o.y()) * (b.x() - o.x());
+  };
+  std::vector<Eigen::Vector2d> h(2 * p.size());
+  size_t k = 0;
+  for (size_t i = 0; i < p.size(); ++i) {
+    while (k >= 2 && cross(h[k - 2], h[k - 1], p[i]) <= 0) --k;
+    h[k++] = p[i];
+  }
+  for (size_t i = p.size() - 1, t = k + 1; i > 0; --i) {
+    while (k >= t && cross(h[k - 2], h[k - 1], p[i - 1]) <= 0) --k;
+    h[k++] = p[i - 1];
+  }
+  h.resize(k - 1);
+  return h;
+}
+
+// True when q lies inside (or on) the counter-clockwise convex polygon h.
+inline bool InsideConvex(const std::vector<Eigen::Vector2d>& h, const Eigen::Vector2d& q, double tol = 0) {
+  if (h.size() < 3) return false;
+  for (size_t i = 0; i < h.size(); ++i) {
+    const Eigen::Vector2d& a = h[i];
+    const Eigen::Vector2d& b = h[(i + 1) % h.size()];
+    const Eigen::Vector2d e = b - a;
+    const double len = e.norm();
+    if (len <= 0) continue;
+    if ((e.x() * (q.y() - a.y()) - e.y() * (q.x() - a.x())) / len < -tol) return false;
+  }
+  return true;
+}
+
+}  // namespace stationreg::planes_detail

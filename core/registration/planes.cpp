@@ -1,0 +1,419 @@
+// RANSAC plane segmentation of a station cloud.
+//
+// The cloud is subsampled to voxel_m (one centroid per occupied voxel), normals come from PCA over
+// the neighbours within normal_radius_m (hash-grid search), then planes are found one after the
+// other: each round draws hypotheses (a planar seed point and its normal) with a fixed seed, scores
+// them on a sample of the points still unassigned (distance within distance_threshold_m and normal
+// within normal_angle_deg), takes all inliers of the best, refits, and splits them into connected
+// patches (cells of connectivity_m, 26-connected). Each patch large enough becomes a Plane, refit by
+// least squares on its own inliers. The assigned points leave the pool and the next round starts.
+//
+// Orientation and labels: a plane's normal points towards the scanner origin. "horizontal" means the
+// normal is within 10 degrees of the station's z axis (up or down); "vertical" means the normal is
+// within 10 degrees of the station's xy plane (a wall). Planes are sorted by inlier count (most
+// first), ties by centroid, and numbered 0, 1, ... in that order.
+#include "core/registration/planes.h"
+
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <random>
+#include <sstream>
+
+#include "core/common/error.h"
+#include "core/registration/plane_util.h"
+
+namespace stationreg {
+
+using planes_detail::CellIndex;
+using planes_detail::CellMap;
+using planes_detail::PackCell;
+using planes_detail::ParallelFor;
+using planes_detail::PointGrid;
+
+namespace {
+
+constexpr double kDeg = M_PI / 180.0;
+constexpr double kLabelAngleDeg = 10.0;
+
+void Require(bool ok, const std::string& what) {
+  if (!ok) throw InputError("plane options: " + what);
+}
+
+struct Working {
+  std::vector<Eigen::Vector3f> pts;      // voxel centroids
+  std::vector<Eigen::Vector3f> normals;  // unoriented unit normals (zero where undefined)
+  std::vector<float> curvature;          // lambda0 / sum(lambda), 1 where undefined
+  std::vector<uint32_t> voxel_of_point;  // full-cloud point -> voxel
+};
+
+Working Subsample(const Cloud& cloud, double voxel, int threads) {
+  Working w;
+  const size_t n = cloud.size();
+  const double inv = 1.0 / voxel;
+  std::vector<uint64_t> keys(n);
+  ParallelFor(n, threads, [&](size_t b, size_t e, int) {
+    for (size_t i = b; i < e; ++i) {
+      const Eigen::Vector3f& p = cloud.positions[i];
+      keys[i] = PackCell(static_cast<int64_t>(std::floor(p.x() * inv)), static_cast<int64_t>(std::floor(p.y() * inv)),
+                         static_cast<int64_t>(std::floor(p.z() * inv)));
+    }
+  });
+  CellMap map;
+  map.Reserve(std::min<size_t>(n, 1u << 20));
+  w.voxel_of_point.resize(n);
+  std::vector<Eigen::Vector3d> sum;
+  std::vector<uint32_t> count;
+  for (size_t i = 0; i < n; ++i) {
+    bool ins = false;
+    const uint32_t v = map.Insert(keys[i], static_cast<uint32_t>(sum.size()), &ins);
+    if (ins) {
+      sum.emplace_back(Eigen::Vector3d::Zero());
+      count.push_back(0);
+    }
+    w.voxel_of_point[i] = v;
+    sum[v] += cloud.positions[i].cast<double>();
+    ++count[v];
+  }
+  w.pts.resize(sum.size());
+  for (size_t v = 0; v < sum.size(); ++v) w.pts[v] = (sum[v] / count[v]).cast<float>();
+  return w;
+}
+
+void EstimateNormals(Working* w, double radius, int threads) {
+  const size_t n = w->pts.size();
+  PointGrid grid(w->pts, radius);
+  w->normals.assign(n, Eigen::Vector3f::Zero());
+  w->curvature.assign(n, 1.0f);
+  const float r2 = static_cast<float>(radius * radius);
+  ParallelFor(n, threads, [&](size_t b, size_t e, int) {
+    for (size_t i = b; i < e; ++i) {
+      const Eigen::Vector3f& p = w->pts[i];
+      Eigen::Vector3d s = Eigen::Vector3d::Zero();
+      Eigen::Matrix3d ss = Eigen::Matrix3d::Zero();
+      int cnt = 0;
+      grid.ForNeighbourCells(p, [&](uint32_t j) {
+        const Eigen::Vector3f d = w->pts[j] - p;
+        if (d.squaredNorm() > r2) return;
+        const Eigen::Vector3d dd = d.cast<double>();
+        s += dd;
+        ss += dd * dd.transpose();
+        ++cnt;
+      });
+      if (cnt < 4) continue;
+      const Eigen::Vector3d m = s / cnt;
+      const Eigen::Matrix3d cov = ss / cnt - m * m.transpose();
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
+      es.computeDirect(cov);
+      const Eigen::Vector3d ev = es.eigenvalues();
+      const double tot = ev.sum();
+      if (!(tot > 0)) continue;
+      Eigen::Vector3d nrm = es.eigenvectors().col(0);
+      if (!nrm.allFinite()) continue;
+      w->normals[i] = nrm.normalized().cast<float>();
+      w->curvature[i] = static_cast<float>(std::max(0.0, ev(0)) / tot);
+    }
+  });
+}
+
+struct Patch {
+  std::vector<uint32_t> voxels;
+};
+
+// Splits the voxels into 26-connected groups of cells of size `cell`, in a deterministic order
+// (by the first voxel of each group in the input order).
+std::vector<Patch> ConnectedPatches(const std::vector<uint32_t>& voxels, const std::vector<Eigen::Vector3f>& pts,
+                                    double cell) {
+  std::vector<Patch> out;
+  if (voxels.empty()) return out;
+  const double inv = 1.0 / cell;
+  CellMap map;
+  map.Reserve(voxels.size());
+  std::vector<CellIndex> cells;
+  std::vector<uint32_t> cell_of(voxels.size());
+  for (size_t k = 0; k < voxels.size(); ++k) {
+    const Eigen::Vector3f& p = pts[voxels[k]];
+    const CellIndex c{static_cast<int64_t>(std::floor(p.x() * inv)), static_cast<int64_t>(std::floor(p.y() * inv)),
+                      static_cast<int64_t>(std::floor(p.z() * inv))};
+    bool ins = false;
+    const uint32_t id = map.Insert(PackCell(c.x, c.y, c.z), static_cast<uint32_t>(cells.size()), &ins);
+    if (ins) cells.push_back(c);
+    cell_of[k] = id;
+  }
+  std::vector<int> comp(cells.size(), -1);
+  int ncomp = 0;
+  std::vector<uint32_t> stack;
+  for (size_t k = 0; k < voxels.size(); ++k) {
+    const uint32_t start = cell_of[k];
+    if (comp[start] >= 0) continue;
+    comp[start] = ncomp;
+    stack.assign(1, start);
+    while (!stack.empty()) {
+      const uint32_t c = stack.back();
+      stack.pop_back();
+      const CellIndex ci = cells[c];
+      for (int64_t dz = -1; dz <= 1; ++dz)
+        for (int64_t dy = -1; dy <= 1; ++dy)
+          for (int64_t dx = -1; dx <= 1; ++dx) {
+            const uint32_t* nb = map.Find(PackCell(ci.x + dx, ci.y + dy, ci.z + dz));
+            if (nb && comp[*nb] < 0) {
+              comp[*nb] = ncomp;
+              stack.push_back(*nb);
+            }
+          }
+    }
+    ++ncomp;
+  }
+  out.resize(ncomp);
+  for (size_t k = 0; k < voxels.size(); ++k) out[comp[cell_of[k]]].voxels.push_back(voxels[k]);
+  return out;
+}
+
+bool FitVoxels(const std::vector<uint32_t>& vox, const std::vector<Eigen::Vector3f>& pts,
+               planes_detail::PlaneFit* fit) {
+  return planes_detail::FitPlane(vox.size(), [&](size_t i) { return pts[vox[i]].cast<double>(); }, fit);
+}
+
+}  // namespace
+
+void PlaneOptions::Check() const {
+  Require(std::isfinite(voxel_m) && voxel_m > 0, "voxel_m must be > 0");
+  Require(std::isfinite(distance_threshold_m) && distance_threshold_m > 0, "distance_threshold_m must be > 0");
+  Require(std::isfinite(normal_angle_deg) && normal_angle_deg > 0 && normal_angle_deg <= 90,
+          "normal_angle_deg must be in (0, 90]");
+  Require(std::isfinite(normal_radius_m) && normal_radius_m > 0, "normal_radius_m must be > 0");
+  Require(std::isfinite(min_area_m2) && min_area_m2 >= 0, "min_area_m2 must be >= 0");
+  Require(min_points >= 3, "min_points must be >= 3");
+  Require(std::isfinite(connectivity_m) && connectivity_m > 0, "connectivity_m must be > 0");
+  Require(max_planes >= 1, "max_planes must be >= 1");
+  Require(max_iterations >= 1, "max_iterations must be >= 1");
+  Require(threads >= 0, "threads must be >= 0 (0 = all cores)");
+}
+
+std::vector<Plane> ExtractPlanes(const Cloud& cloud, const Eigen::Vector3d& origin, const PlaneOptions& options,
+                                 JobControl* job) {
+  options.Check();
+  if (!origin.allFinite()) throw InputError("plane extraction: scanner origin is not finite");
+  std::vector<Plane> planes;
+  if (cloud.empty()) return planes;
+  const int threads = planes_detail::ResolveThreads(options.threads);
+  ReportProgress(job, 0.0, "planes: subsampling");
+  Working w = Subsample(cloud, options.voxel_m, threads);
+  CheckCancel(job);
+  ReportProgress(job, 0.1, "planes: normals");
+  EstimateNormals(&w, std::max(options.normal_radius_m, options.voxel_m), threads);
+  CheckCancel(job);
+
+  const size_t nv = w.pts.size();
+  const double thr = options.distance_threshold_m;
+  const double area_cell = 2.0 * options.voxel_m;
+  const float cos_agree = static_cast<float>(std::cos(options.normal_angle_deg * kDeg));
+  // Points without a normal can still be inliers by distance, but never seed a hypothesis.
+  std::vector<uint8_t> alive(nv, 1);
+  std::vector<int> label(nv, -1);
+  std::vector<uint32_t> pool;
+  pool.reserve(nv);
+  for (uint32_t i = 0; i < nv; ++i) pool.push_back(i);
+  std::mt19937 rng(options.seed);
+
+  struct Found {
+    planes_detail::PlaneFit fit;
+    std::vector<uint32_t> voxels;
+  };
+  std::vector<Found> found;
+  const int max_rounds = options.max_planes * 4 + 20;
+  const size_t kSample = 4000;
+  const double kConfidence = 0.999;
+  int rounds_without_plane = 0;
+
+  auto is_inlier = [&](uint32_t j, const Eigen::Vector3f& n, float d) {
+    const float dist = std::abs(n.dot(w.pts[j]) + d);
+    if (dist > thr) return false;
+    const Eigen::Vector3f& nj = w.normals[j];
+    if (nj.squaredNorm() == 0) return true;
+    return std::abs(nj.dot(n)) >= cos_agree;
+  };
+
+  for (int round = 0; round < max_rounds && static_cast<int>(found.size()) < options.max_planes; ++round) {
+    CheckCancel(job);
+    ReportProgress(job, 0.2 + 0.75 * found.size() / options.max_planes, "planes: RANSAC");
+    // Compact the pool.
+    pool.erase(std::remove_if(pool.begin(), pool.end(), [&](uint32_t i) { return !alive[i]; }), pool.end());
+    if (pool.size() < static_cast<size_t>(options.min_points)) break;
+    // Seeds: planar points of the pool.
+    std::vector<uint32_t> seeds;
+    seeds.reserve(pool.size());
+    for (uint32_t i : pool)
+      if (w.curvature[i] < 0.05f) seeds.push_back(i);
+    if (seeds.size() < 3) break;
+    // Score sample drawn from the pool.
+    std::vector<uint32_t> sample;
+    if (pool.size() <= kSample) {
+      sample = pool;
+    } else {
+      sample.reserve(kSample);
+      std::uniform_int_distribution<size_t> pick(0, pool.size() - 1);
+      for (size_t k = 0; k < kSample; ++k) sample.push_back(pool[pick(rng)]);
+    }
+    const double scale = static_cast<double>(pool.size()) / sample.size();
+    std::uniform_int_distribution<size_t> pick_seed(0, seeds.size() - 1);
+    int best_score = -1;
+    Eigen::Vector3f best_n = Eigen::Vector3f::UnitZ();
+    float best_d = 0;
+    int needed = options.max_iterations;
+    for (int it = 0; it < needed && it < options.max_iterations; ++it) {
+      const uint32_t s = seeds[pick_seed(rng)];
+      const Eigen::Vector3f n = w.normals[s];
+      const float d = -n.dot(w.pts[s]);
+      int score = 0;
+      for (uint32_t j : sample) score += is_inlier(j, n, d) ? 1 : 0;
+      if (score > best_score) {
+        best_score = score;
+        best_n = n;
+        best_d = d;
+        // Adaptive number of hypotheses: a single seed on the plane is a success.
+        const double eps = std::max(1e-6, static_cast<double>(score) / sample.size());
+        const double seed_eps = std::min(1.0, eps * static_cast<double>(pool.size()) / seeds.size());
+        const double denom = std::log(std::max(1e-12, 1.0 - seed_eps));
+        const double need = denom < 0 ? std::log(1.0 - kConfidence) / denom : 1.0;
+        needed = std::max(30, static_cast<int>(std::ceil(need)));
+      }
+    }
+    if (best_score * scale < options.min_points) break;
+    // All inliers of the best hypothesis; refit on them and collect again.
+    std::vector<uint32_t> inl;
+    for (int pass = 0; pass < 2; ++pass) {
+      inl.clear();
+      for (uint32_t j : pool)
+        if (is_inlier(j, best_n, best_d)) inl.push_back(j);
+      planes_detail::PlaneFit fit;
+      if (pass == 0 && FitVoxels(inl, w.pts, &fit)) {
+        best_n = fit.normal.cast<float>();
+        best_d = static_cast<float>(-fit.normal.dot(fit.centroid));
+      }
+    }
+    if (inl.size() < static_cast<size_t>(options.min_points)) {
+      // The sample over-estimated the plane; remove its points so the round cannot repeat.
+      for (uint32_t j : inl) alive[j] = 0;
+      if (inl.empty()) break;
+      if (++rounds_without_plane > 10) break;
+      continue;
+    }
+    for (uint32_t j : inl) alive[j] = 0;
+    bool any = false;
+    for (Patch& patch : ConnectedPatches(inl, w.pts, options.connectivity_m)) {
+      if (patch.voxels.size() < static_cast<size_t>(options.min_points)) continue;
+      Found f;
+      if (!FitVoxels(patch.voxels, w.pts, &f.fit)) continue;
+      // Area: occupied cells of twice the voxel size on the plane (voxel centroids are irregular
+      // at the voxel scale, so voxel-size cells would leave holes).
+      Eigen::Vector3d e1, e2;
+      planes_detail::PlaneBasis(f.fit.normal, &e1, &e2);
+      CellMap cells;
+      cells.Reserve(patch.voxels.size());
+      const double inv = 1.0 / area_cell;
+      for (uint32_t v : patch.voxels) {
+        const Eigen::Vector3d q = w.pts[v].cast<double>() - f.fit.centroid;
+        cells.Insert(PackCell(static_cast<int64_t>(std::floor(q.dot(e1) * inv)),
+                              static_cast<int64_t>(std::floor(q.dot(e2) * inv)), 0),
+                     0);
+      }
+      const double area = cells.size() * area_cell * area_cell;
+      if (area < options.min_area_m2) continue;
+      f.voxels = std::move(patch.voxels);
+      found.push_back(std::move(f));
+      any = true;
+      if (static_cast<int>(found.size()) >= options.max_planes) break;
+    }
+    rounds_without_plane = any ? 0 : rounds_without_plane + 1;
+    if (rounds_without_plane > 10) break;
+  }
+  CheckCancel(job);
+  ReportProgress(job, 0.95, "planes: outlines");
+
+  // Order: most inliers first, ties by centroid.
+  std::vector<size_t> order(found.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::sort(order.begin(), order.end(), [&](size_t a, size_t b) {
+    if (found[a].voxels.size() != found[b].voxels.size()) return found[a].voxels.size() > found[b].voxels.size();
+    const Eigen::Vector3d& ca = found[a].fit.centroid;
+    const Eigen::Vector3d& cb = found[b].fit.centroid;
+    if (ca.x() != cb.x()) return ca.x() < cb.x();
+    if (ca.y() != cb.y()) return ca.y() < cb.y();
+    return ca.z() < cb.z();
+  });
+  planes.resize(found.size());
+  const double cos_label = std::cos(kLabelAngleDeg * kDeg), sin_label = std::sin(kLabelAngleDeg * kDeg);
+  for (size_t k = 0; k < order.size(); ++k) {
+    const Found& f = found[order[k]];
+    Plane& pl = planes[k];
+    pl.id = static_cast<int>(k);
+    Eigen::Vector3d n = f.fit.normal;
+    if (n.dot(origin - f.fit.centroid) < 0) n = -n;
+    pl.normal = n;
+    pl.centroid = f.fit.centroid;
+    pl.offset = -n.dot(f.fit.centroid);
+    pl.inlier_count = f.voxels.size();
+    double ss = 0;
+    Eigen::Vector3d e1, e2;
+    planes_detail::PlaneBasis(n, &e1, &e2);
+    std::vector<Eigen::Vector2d> uv;
+    uv.reserve(f.voxels.size());
+    CellMap cells;
+    cells.Reserve(f.voxels.size());
+    const double inv = 1.0 / area_cell;
+    for (uint32_t v : f.voxels) {
+      const Eigen::Vector3d p = w.pts[v].cast<double>();
+      const double dist = pl.SignedDistance(p);
+      ss += dist * dist;
+      const Eigen::Vector3d q = p - pl.centroid;
+      uv.emplace_back(q.dot(e1), q.dot(e2));
+      cells.Insert(PackCell(static_cast<int64_t>(std::floor(uv.back().x() * inv)),
+                            static_cast<int64_t>(std::floor(uv.back().y() * inv)), 0),
+                   0);
+      label[v] = static_cast<int>(k);
+    }
+    pl.rms_m = std::sqrt(ss / f.voxels.size());
+    pl.area_m2 = cells.size() * area_cell * area_cell;
+    for (const Eigen::Vector2d& h : planes_detail::ConvexHull2D(std::move(uv)))
+      pl.outline.push_back(pl.centroid + h.x() * e1 + h.y() * e2);
+    const double az = std::abs(n.z());
+    pl.horizontal = az >= cos_label;
+    pl.vertical = az <= sin_label;
+  }
+
+  // Full-cloud inliers: points whose voxel belongs to a patch and that lie within the threshold.
+  const size_t n = cloud.size();
+  const int chunks = std::max(1, threads);
+  std::vector<std::vector<std::pair<uint32_t, uint32_t>>> part(chunks);
+  ParallelFor(n, chunks, [&](size_t b, size_t e, int t) {
+    auto& out = part[t];
+    for (size_t i = b; i < e; ++i) {
+      const int l = label[w.voxel_of_point[i]];
+      if (l < 0) continue;
+      if (std::abs(planes[l].SignedDistance(cloud.positions[i].cast<double>())) <= thr)
+        out.emplace_back(static_cast<uint32_t>(l), static_cast<uint32_t>(i));
+    }
+  });
+  std::vector<size_t> counts(planes.size(), 0);
+  for (const auto& p : part)
+    for (const auto& li : p) ++counts[li.first];
+  for (size_t k = 0; k < planes.size(); ++k) planes[k].inliers.reserve(counts[k]);
+  std::vector<Eigen::Vector3d> csum(planes.size(), Eigen::Vector3d::Zero());
+  for (const auto& p : part)
+    for (const auto& li : p) {
+      planes[li.first].inliers.push_back(li.second);
+      if (cloud.HasColors()) {
+        const Rgb& c = cloud.colors[li.second];
+        csum[li.first] += Eigen::Vector3d(c[0], c[1], c[2]);
+      }
+    }
+  if (cloud.HasColors())
+    for (size_t k = 0; k < planes.size(); ++k)
+      if (!planes[k].inliers.empty()) planes[k].mean_color = (csum[k] / planes[k].inliers.size()).cast<float>();
+  ReportProgress(job, 1.0, "planes: done");
+  return planes;
+}
+
+}  // namespace stationreg
