@@ -12,9 +12,12 @@ target_compile_options(stationreg_core PRIVATE -Wall -Wextra -Wno-unused-paramet
 
 # PCL is used only in files named *_pcl.cpp (its headers are slow to compile).
 find_package(PCL 1.12 REQUIRED COMPONENTS common io)
+# /usr/include as an explicit include folder breaks the C++ headers' #include_next.
+set(CORE_PCL_INCLUDE_DIRS ${PCL_INCLUDE_DIRS})
+list(REMOVE_ITEM CORE_PCL_INCLUDE_DIRS /usr/include)
 if(CORE_PCL_SOURCES)
   set_source_files_properties(${CORE_PCL_SOURCES} PROPERTIES
-    INCLUDE_DIRECTORIES "${PCL_INCLUDE_DIRS}")
+    INCLUDE_DIRECTORIES "${CORE_PCL_INCLUDE_DIRS}")
 endif()
 target_link_libraries(stationreg_core PRIVATE ${PCL_COMMON_LIBRARIES} ${PCL_IO_LIBRARIES})
 target_link_options(stationreg_core INTERFACE -Wl,--as-needed)

@@ -13,7 +13,7 @@ namespace stationreg {
 // intensity (any scalar type; also "scalar_intensity"), nx ny nz; other properties and elements
 // are skipped.
 Cloud ReadPly(const std::string& path);
-enum class PlyFormat { kBinaryLittleEndian, kAscii };
+enum class PlyFormat { kBinaryLittleEndian, kAscii, kBinaryBigEndian };
 void WritePly(const std::string& path, const Cloud& cloud, PlyFormat format = PlyFormat::kBinaryLittleEndian);
 
 // PCD (through PCL's reader; fields x y z, rgb/rgba, intensity, normal_x/y/z).

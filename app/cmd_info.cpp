@@ -1,0 +1,110 @@
+// stationreg info PROJECT: what a project holds and what is wrong with it.
+#include <cstdio>
+#include <iomanip>
+#include <iostream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "app/command.h"
+#include "core/common/error.h"
+#include "core/io/project_io.h"
+
+namespace {
+
+using namespace stationreg;
+
+const char* kUsage = "info PROJECT [--no-load]";
+
+std::string SourceText(const CloudSource& s) {
+  switch (s.kind) {
+    case CloudSource::Kind::kFile:
+      return "file " + s.path;
+    case CloudSource::Kind::kRaw:
+      return "raw scan " + s.path + " (scanner " + s.scanner + ")";
+    case CloudSource::Kind::kDepth: {
+      std::ostringstream o;
+      o << "depth image " << s.path << " (camera " << s.camera << ", scale " << s.depth_scale;
+      if (s.max_depth > 0) o << ", max " << s.max_depth << " m";
+      if (s.station_from_camera) o << ", with station_from_camera";
+      o << ")";
+      return o.str();
+    }
+  }
+  return "";
+}
+
+int Run(const std::vector<std::string>& a) {
+  app::Args args(a, {"no-load"}, {});
+  args.ExpectPositional(1, 1, kUsage);
+  const std::string path = args.positional()[0];
+  // An unreadable project file is bad input (exit 2, message from main).
+  Project project = LoadProject(path);
+
+  std::ostream& out = std::cout;
+  out << std::fixed << std::setprecision(3);
+  out << "project " << project.path << "\n";
+  if (!project.name.empty()) out << "name: " << project.name << "\n";
+  out << "cameras: " << project.cameras.size() << "\n";
+  for (const auto& [id, c] : project.cameras) {
+    out << "  " << id << ": " << c.width << "x" << c.height << " fx " << c.fx << " fy " << c.fy << " cx " << c.cx
+        << " cy " << c.cy << (c.HasDistortion() ? " (distortion)" : "") << "\n";
+  }
+  if (!project.scanners.empty()) {
+    out << "scanners: " << project.scanners.size() << "\n";
+    for (const auto& [id, s] : project.scanners) out << "  " << id << ": hybrid-line, " << s.lines.size() << " lines\n";
+  }
+  out << "stations: " << project.stations.size() << " (reference " << project.ReferenceId() << ")\n";
+
+  std::vector<std::string> problems = ValidateProject(project);
+  const bool load = !args.Flag("no-load");
+  for (Station& s : project.stations) {
+    out << "  " << s.id << ": " << SourceText(s.source) << ", " << s.images.size() << " image(s)";
+    if (s.world_from_station) out << ", has world_from_station";
+    if (s.ground_truth_world_from_station) out << ", has ground truth";
+    out << "\n";
+    for (const auto& im : s.images) out << "    image " << im.path << " (camera " << im.camera << ")\n";
+    if (!load) continue;
+    try {
+      LoadStationData(project, s);
+      const Cloud& c = s.cloud;
+      out << "    points: " << c.size();
+      if (c.HasColors()) out << ", colour";
+      if (c.HasIntensity()) out << ", intensity";
+      if (c.HasNormals()) out << ", normals";
+      out << "\n";
+      Eigen::Vector3f lo, hi;
+      if (c.Bounds(&lo, &hi)) {
+        out << "    bounds: [" << lo.x() << ", " << lo.y() << ", " << lo.z() << "] .. [" << hi.x() << ", " << hi.y()
+            << ", " << hi.z() << "] m\n";
+      }
+      s.cloud = Cloud();
+      for (auto& im : s.images) im.image.release();
+    } catch (const InputError& e) {
+      const std::string msg = e.what();
+      // ValidateProject already reports missing files; don't list the same problem twice.
+      bool dup = false;
+      for (const auto& p : problems)
+        if (msg.find(p) != std::string::npos || p.find(msg) != std::string::npos) dup = true;
+      out << "    cannot load: " << msg << "\n";
+      if (!dup) problems.push_back(msg);
+    }
+  }
+  const auto pairs = project.EffectivePairs();
+  out << "pairs: " << pairs.size() << (project.pairs.empty() ? " (chain in file order)" : "") << "\n";
+  for (const auto& [t, s] : pairs) out << "  " << t << " <- " << s << "\n";
+  if (problems.empty()) {
+    out << "problems: none\n";
+  } else {
+    out << "problems: " << problems.size() << "\n";
+    for (const auto& p : problems) out << "  " << p << "\n";
+  }
+  return app::kExitOk;
+}
+
+app::CommandRegistrar reg({"info", kUsage,
+                           "list a project's stations, point counts, images, cameras and bounds, and what is wrong "
+                           "with it (--no-load: check without reading the data)",
+                           &Run});
+
+}  // namespace

@@ -1,0 +1,769 @@
+// PLY reader and writer. The reader maps the file and copies the vertex properties it knows into
+// the cloud's arrays column by column; the common layouts (float x y z next to each other, uchar
+// red green blue next to each other, native byte order) take a straight copy loop.
+#include <fcntl.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <charconv>
+#include <cmath>
+#include <cstring>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "core/common/atomic_file.h"
+#include "core/common/error.h"
+#include "core/io/cloud_io.h"
+
+namespace stationreg {
+namespace {
+
+// A read-only view of a whole file: mapped when possible, read into memory otherwise.
+class FileBytes {
+ public:
+  explicit FileBytes(const std::string& path) : path_(path) {
+    fd_ = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+    if (fd_ < 0) {
+      throw InputError(path + (errno == ENOENT ? ": file not found" : ": cannot open (" + std::string(std::strerror(errno)) + ")"));
+    }
+    struct stat st;
+    if (::fstat(fd_, &st) != 0 || !S_ISREG(st.st_mode)) {
+      ::close(fd_);
+      throw InputError(path + ": not a regular file");
+    }
+    size_ = static_cast<size_t>(st.st_size);
+    if (size_ == 0) return;
+    void* p = ::mmap(nullptr, size_, PROT_READ, MAP_PRIVATE | MAP_POPULATE, fd_, 0);
+    if (p != MAP_FAILED) {
+      map_ = p;
+      ::madvise(p, size_, MADV_SEQUENTIAL);
+      data_ = static_cast<const uint8_t*>(p);
+      return;
+    }
+    buffer_.resize(size_);
+    size_t got = 0;
+    while (got < size_) {
+      const ssize_t n = ::pread(fd_, buffer_.data() + got, size_ - got, static_cast<off_t>(got));
+      if (n <= 0) {
+        ::close(fd_);
+        throw InputError(path + ": read error at byte " + std::to_string(got));
+      }
+      got += static_cast<size_t>(n);
+    }
+    data_ = buffer_.data();
+  }
+  ~FileBytes() {
+    if (map_) ::munmap(map_, size_);
+    if (fd_ >= 0) ::close(fd_);
+  }
+  FileBytes(const FileBytes&) = delete;
+  FileBytes& operator=(const FileBytes&) = delete;
+  const uint8_t* data() const { return data_; }
+  size_t size() const { return size_; }
+
+ private:
+  std::string path_;
+  int fd_ = -1;
+  void* map_ = nullptr;
+  size_t size_ = 0;
+  const uint8_t* data_ = nullptr;
+  std::vector<uint8_t> buffer_;
+};
+
+enum class Type { kInt8, kUint8, kInt16, kUint16, kInt32, kUint32, kFloat32, kFloat64 };
+
+int TypeSize(Type t) {
+  switch (t) {
+    case Type::kInt8:
+    case Type::kUint8:
+      return 1;
+    case Type::kInt16:
+    case Type::kUint16:
+      return 2;
+    case Type::kInt32:
+    case Type::kUint32:
+    case Type::kFloat32:
+      return 4;
+    case Type::kFloat64:
+      return 8;
+  }
+  return 0;
+}
+
+bool ParseType(const std::string& s, Type* t) {
+  static const std::pair<const char*, Type> names[] = {
+      {"char", Type::kInt8},     {"int8", Type::kInt8},     {"uchar", Type::kUint8},   {"uint8", Type::kUint8},
+      {"short", Type::kInt16},   {"int16", Type::kInt16},   {"ushort", Type::kUint16}, {"uint16", Type::kUint16},
+      {"int", Type::kInt32},     {"int32", Type::kInt32},   {"uint", Type::kUint32},   {"uint32", Type::kUint32},
+      {"float", Type::kFloat32}, {"float32", Type::kFloat32}, {"double", Type::kFloat64}, {"float64", Type::kFloat64}};
+  for (const auto& [n, ty] : names) {
+    if (s == n) {
+      *t = ty;
+      return true;
+    }
+  }
+  return false;
+}
+
+struct Property {
+  std::string name;
+  Type type = Type::kFloat32;
+  bool is_list = false;
+  Type count_type = Type::kUint8;
+  int offset = -1;  // byte offset within the element when the element has a fixed size
+};
+
+struct Element {
+  std::string name;
+  size_t count = 0;
+  std::vector<Property> props;
+  bool fixed = true;
+  int stride = 0;
+};
+
+enum class Encoding { kAscii, kLittle, kBig };
+
+struct Header {
+  Encoding encoding = Encoding::kAscii;
+  std::vector<Element> elements;
+  size_t data_offset = 0;
+  size_t data_line = 0;  // 1-based line number where ASCII data starts
+};
+
+bool HostIsLittle() {
+  const uint16_t one = 1;
+  uint8_t b;
+  std::memcpy(&b, &one, 1);
+  return b == 1;
+}
+
+Header ParseHeader(const std::string& path, const uint8_t* data, size_t size) {
+  Header h;
+  size_t pos = 0;
+  size_t line_no = 0;
+  bool have_format = false;
+  auto next_line = [&](std::string* line) -> bool {
+    if (pos >= size) return false;
+    const void* nl = std::memchr(data + pos, '\n', std::min<size_t>(size - pos, 1 << 20));
+    if (!nl) return false;
+    const size_t end = static_cast<const uint8_t*>(nl) - data;
+    line->assign(reinterpret_cast<const char*>(data + pos), end - pos);
+    if (!line->empty() && line->back() == '\r') line->pop_back();
+    pos = end + 1;
+    ++line_no;
+    return true;
+  };
+  auto fail = [&](const std::string& what) -> void {
+    throw InputError(path + ": PLY header line " + std::to_string(line_no) + ": " + what);
+  };
+  std::string line;
+  if (!next_line(&line) || line != "ply") {
+    throw InputError(path + ": not a PLY file (it does not start with 'ply')");
+  }
+  while (true) {
+    if (!next_line(&line)) throw InputError(path + ": PLY header is truncated (no 'end_header')");
+    std::vector<std::string> tok;
+    {
+      size_t i = 0;
+      while (i < line.size()) {
+        while (i < line.size() && (line[i] == ' ' || line[i] == '\t')) ++i;
+        size_t j = i;
+        while (j < line.size() && line[j] != ' ' && line[j] != '\t') ++j;
+        if (j > i) tok.emplace_back(line.substr(i, j - i));
+        i = j;
+      }
+    }
+    if (tok.empty()) continue;
+    const std::string& kw = tok[0];
+    if (kw == "end_header") break;
+    if (kw == "comment" || kw == "obj_info") continue;
+    if (kw == "format") {
+      if (tok.size() < 2) fail("format line without an encoding");
+      if (tok[1] == "ascii") {
+        h.encoding = Encoding::kAscii;
+      } else if (tok[1] == "binary_little_endian") {
+        h.encoding = Encoding::kLittle;
+      } else if (tok[1] == "binary_big_endian") {
+        h.encoding = Encoding::kBig;
+      } else {
+        fail("unknown encoding '" + tok[1] + "'");
+      }
+      have_format = true;
+    } else if (kw == "element") {
+      if (tok.size() != 3) fail("an element line needs a name and a count");
+      Element e;
+      e.name = tok[1];
+      const char* b = tok[2].data();
+      const auto r = std::from_chars(b, b + tok[2].size(), e.count);
+      if (r.ec != std::errc() || r.ptr != b + tok[2].size()) fail("bad element count '" + tok[2] + "'");
+      h.elements.push_back(std::move(e));
+    } else if (kw == "property") {
+      if (h.elements.empty()) fail("a property before any element");
+      Property p;
+      if (tok.size() >= 2 && tok[1] == "list") {
+        if (tok.size() != 5) fail("a list property needs a count type, an item type and a name");
+        if (!ParseType(tok[2], &p.count_type)) fail("unknown type '" + tok[2] + "'");
+        if (!ParseType(tok[3], &p.type)) fail("unknown type '" + tok[3] + "'");
+        if (p.count_type == Type::kFloat32 || p.count_type == Type::kFloat64) fail("a list count must be an integer type");
+        p.is_list = true;
+        p.name = tok[4];
+      } else {
+        if (tok.size() != 3) fail("a property needs a type and a name");
+        if (!ParseType(tok[1], &p.type)) fail("unknown type '" + tok[1] + "'");
+        p.name = tok[2];
+      }
+      h.elements.back().props.push_back(std::move(p));
+    } else {
+      fail("unknown keyword '" + kw + "'");
+    }
+  }
+  if (!have_format) throw InputError(path + ": PLY header has no format line");
+  h.data_offset = pos;
+  h.data_line = line_no + 1;
+  for (Element& e : h.elements) {
+    int off = 0;
+    for (Property& p : e.props) {
+      if (p.is_list) {
+        e.fixed = false;
+        break;
+      }
+      p.offset = off;
+      off += TypeSize(p.type);
+    }
+    e.stride = e.fixed ? off : 0;
+  }
+  return h;
+}
+
+std::string Lower(std::string s) {
+  for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return s;
+}
+
+// The vertex properties the cloud keeps, by index into the element's properties (-1 when absent).
+struct Fields {
+  int x = -1, y = -1, z = -1, r = -1, g = -1, b = -1, intensity = -1, nx = -1, ny = -1, nz = -1;
+  bool color() const { return r >= 0 && g >= 0 && b >= 0; }
+  bool normal() const { return nx >= 0 && ny >= 0 && nz >= 0; }
+};
+
+Fields FindFields(const Element& e) {
+  Fields f;
+  for (size_t i = 0; i < e.props.size(); ++i) {
+    const Property& p = e.props[i];
+    if (p.is_list) continue;
+    const std::string n = Lower(p.name);
+    const int k = static_cast<int>(i);
+    if (n == "x") f.x = k;
+    else if (n == "y") f.y = k;
+    else if (n == "z") f.z = k;
+    else if (n == "red" || n == "diffuse_red" || n == "r") f.r = k;
+    else if (n == "green" || n == "diffuse_green" || n == "g") f.g = k;
+    else if (n == "blue" || n == "diffuse_blue" || n == "b") f.b = k;
+    else if (n == "intensity" || n == "scalar_intensity" || n == "reflectance") {
+      if (f.intensity < 0) f.intensity = k;
+    } else if (n == "nx" || n == "normal_x") f.nx = k;
+    else if (n == "ny" || n == "normal_y") f.ny = k;
+    else if (n == "nz" || n == "normal_z") f.nz = k;
+  }
+  return f;
+}
+
+template <typename T>
+inline T LoadSwapped(const uint8_t* p, bool swap) {
+  T v;
+  if (!swap) {
+    std::memcpy(&v, p, sizeof(T));
+  } else {
+    uint8_t tmp[sizeof(T)];
+    for (size_t i = 0; i < sizeof(T); ++i) tmp[i] = p[sizeof(T) - 1 - i];
+    std::memcpy(&v, tmp, sizeof(T));
+  }
+  return v;
+}
+
+inline double LoadAsDouble(const uint8_t* p, Type t, bool swap) {
+  switch (t) {
+    case Type::kInt8: return static_cast<int8_t>(*p);
+    case Type::kUint8: return *p;
+    case Type::kInt16: return LoadSwapped<int16_t>(p, swap);
+    case Type::kUint16: return LoadSwapped<uint16_t>(p, swap);
+    case Type::kInt32: return LoadSwapped<int32_t>(p, swap);
+    case Type::kUint32: return LoadSwapped<uint32_t>(p, swap);
+    case Type::kFloat32: return LoadSwapped<float>(p, swap);
+    case Type::kFloat64: return LoadSwapped<double>(p, swap);
+  }
+  return 0;
+}
+
+// Colour channels stored as uchar are copied; wider integers are scaled from their range, floats
+// are taken as 0..1.
+inline uint8_t ToColor(double v, Type t) {
+  double s;
+  switch (t) {
+    case Type::kUint16: s = v / 257.0; break;
+    case Type::kFloat32:
+    case Type::kFloat64: s = v * 255.0; break;
+    default: s = v; break;
+  }
+  if (!(s > 0)) return 0;
+  if (s >= 255) return 255;
+  return static_cast<uint8_t>(std::lround(s));
+}
+
+// Runs fn(begin, end) over [0, n) on up to two threads (the copy loops are memory bound).
+template <typename Fn>
+void SplitRange(size_t n, Fn fn) {
+  const unsigned hw = std::max(1u, std::thread::hardware_concurrency());
+  const size_t parts = (n < (1u << 20)) ? 1 : std::min<size_t>(hw, 4);
+  if (parts <= 1) {
+    fn(size_t(0), n);
+    return;
+  }
+  std::vector<std::thread> threads;
+  const size_t chunk = (n + parts - 1) / parts;
+  for (size_t p = 1; p < parts; ++p) {
+    const size_t b = std::min(n, p * chunk), e = std::min(n, (p + 1) * chunk);
+    threads.emplace_back([=] { fn(b, e); });
+  }
+  fn(0, std::min(n, chunk));
+  for (auto& t : threads) t.join();
+}
+
+// Copies `count` scalars of property p into dst[i * dst_stride], converting with `conv`.
+template <typename Dst, typename Conv>
+void CopyColumn(const uint8_t* base, size_t n, int stride, const Property& p, bool swap, Dst* dst,
+                size_t dst_stride, Conv conv) {
+  SplitRange(n, [&](size_t b, size_t e) {
+    const uint8_t* src = base + p.offset + b * size_t(stride);
+    Dst* d = dst + b * dst_stride;
+    switch (p.type) {
+#define STATIONREG_PLY_CASE(TY, CT)                                                       \
+  case Type::TY:                                                                          \
+    for (size_t i = b; i < e; ++i, src += stride, d += dst_stride)                         \
+      *d = conv(static_cast<double>(LoadSwapped<CT>(src, swap)));                          \
+    break;
+      STATIONREG_PLY_CASE(kInt8, int8_t)
+      STATIONREG_PLY_CASE(kUint8, uint8_t)
+      STATIONREG_PLY_CASE(kInt16, int16_t)
+      STATIONREG_PLY_CASE(kUint16, uint16_t)
+      STATIONREG_PLY_CASE(kInt32, int32_t)
+      STATIONREG_PLY_CASE(kUint32, uint32_t)
+      STATIONREG_PLY_CASE(kFloat64, double)
+#undef STATIONREG_PLY_CASE
+      case Type::kFloat32:
+        if (!swap) {
+          for (size_t i = b; i < e; ++i, src += stride, d += dst_stride) {
+            float v;
+            std::memcpy(&v, src, 4);
+            *d = conv(v);
+          }
+        } else {
+          for (size_t i = b; i < e; ++i, src += stride, d += dst_stride) *d = conv(LoadSwapped<float>(src, true));
+        }
+        break;
+    }
+  });
+}
+
+void ReadBinaryFixed(const Element& e, const Fields& f, const uint8_t* base, bool swap, Cloud* c) {
+  const size_t n = e.count;
+  const int stride = e.stride;
+  const auto& P = e.props;
+  // positions
+  c->positions.resize(n);
+  float* pos = c->positions.empty() ? nullptr : c->positions[0].data();
+  const bool xyz_fast = !swap && P[f.x].type == Type::kFloat32 && P[f.y].type == Type::kFloat32 &&
+                        P[f.z].type == Type::kFloat32 && P[f.y].offset == P[f.x].offset + 4 &&
+                        P[f.z].offset == P[f.x].offset + 8;
+  if (xyz_fast) {
+    const int off = P[f.x].offset;
+    SplitRange(n, [&](size_t b, size_t en) {
+      const uint8_t* src = base + off + b * size_t(stride);
+      float* d = pos + 3 * b;
+      for (size_t i = b; i < en; ++i, src += stride, d += 3) std::memcpy(d, src, 12);
+    });
+  } else {
+    auto id = [](double v) { return static_cast<float>(v); };
+    CopyColumn(base, n, stride, P[f.x], swap, pos, 3, id);
+    CopyColumn(base, n, stride, P[f.y], swap, pos + 1, 3, id);
+    CopyColumn(base, n, stride, P[f.z], swap, pos + 2, 3, id);
+  }
+  if (f.color()) {
+    c->colors.resize(n);
+    uint8_t* col = c->colors.empty() ? nullptr : c->colors[0].data();
+    const bool rgb_fast = P[f.r].type == Type::kUint8 && P[f.g].type == Type::kUint8 &&
+                          P[f.b].type == Type::kUint8 && P[f.g].offset == P[f.r].offset + 1 &&
+                          P[f.b].offset == P[f.r].offset + 2;
+    if (rgb_fast) {
+      const int off = P[f.r].offset;
+      SplitRange(n, [&](size_t b, size_t en) {
+        const uint8_t* src = base + off + b * size_t(stride);
+        uint8_t* d = col + 3 * b;
+        for (size_t i = b; i < en; ++i, src += stride, d += 3) {
+          d[0] = src[0];
+          d[1] = src[1];
+          d[2] = src[2];
+        }
+      });
+    } else {
+      for (int k = 0; k < 3; ++k) {
+        const Property& p = P[k == 0 ? f.r : k == 1 ? f.g : f.b];
+        const Type t = p.type;
+        CopyColumn(base, n, stride, p, swap, col + k, 3, [t](double v) { return ToColor(v, t); });
+      }
+    }
+  }
+  if (f.intensity >= 0) {
+    c->intensity.resize(n);
+    CopyColumn(base, n, stride, P[f.intensity], swap, c->intensity.data(), 1,
+               [](double v) { return static_cast<float>(v); });
+  }
+  if (f.normal()) {
+    c->normals.resize(n);
+    float* nor = c->normals.empty() ? nullptr : c->normals[0].data();
+    auto id = [](double v) { return static_cast<float>(v); };
+    CopyColumn(base, n, stride, P[f.nx], swap, nor, 3, id);
+    CopyColumn(base, n, stride, P[f.ny], swap, nor + 1, 3, id);
+    CopyColumn(base, n, stride, P[f.nz], swap, nor + 2, 3, id);
+  }
+}
+
+// Size in bytes of one item of an element with list properties starting at p, or 0 when it runs
+// past `end`.
+size_t VariableItemSize(const Element& e, const uint8_t* p, const uint8_t* end, bool swap) {
+  size_t sz = 0;
+  for (const Property& pr : e.props) {
+    if (!pr.is_list) {
+      sz += TypeSize(pr.type);
+      continue;
+    }
+    const int cs = TypeSize(pr.count_type);
+    if (p + sz + cs > end) return 0;
+    const double cnt = LoadAsDouble(p + sz, pr.count_type, swap);
+    if (cnt < 0) return 0;
+    sz += cs + size_t(cnt) * TypeSize(pr.type);
+  }
+  if (p + sz > end) return 0;
+  return sz;
+}
+
+void ThrowTruncated(const std::string& path, const Element& e, size_t item, size_t offset, size_t file_size) {
+  throw InputError(path + ": PLY data is truncated: element '" + e.name + "' item " + std::to_string(item) +
+                   " of " + std::to_string(e.count) + " needs bytes beyond offset " + std::to_string(offset) +
+                   " (file has " + std::to_string(file_size) + " bytes)");
+}
+
+Cloud ReadBinary(const std::string& path, const Header& h, const uint8_t* data, size_t size, int vertex_el) {
+  const bool swap = (h.encoding == Encoding::kBig) == HostIsLittle();
+  size_t pos = h.data_offset;
+  const uint8_t* end = data + size;
+  // Skip the elements before the vertices.
+  for (int ei = 0; ei < vertex_el; ++ei) {
+    const Element& e = h.elements[ei];
+    if (e.fixed) {
+      const size_t need = e.count * size_t(e.stride);
+      if (need > size - pos) ThrowTruncated(path, e, (size - pos) / std::max(1, e.stride), size, size);
+      pos += need;
+    } else {
+      for (size_t i = 0; i < e.count; ++i) {
+        const size_t s = VariableItemSize(e, data + pos, end, swap);
+        if (s == 0) ThrowTruncated(path, e, i, pos, size);
+        pos += s;
+      }
+    }
+  }
+  const Element& v = h.elements[vertex_el];
+  const Fields f = FindFields(v);
+  Cloud c;
+  if (v.fixed) {
+    const size_t need = v.count * size_t(v.stride);
+    if (v.stride > 0 && need / size_t(v.stride) != v.count) ThrowTruncated(path, v, 0, pos, size);
+    if (need > size - pos) {
+      ThrowTruncated(path, v, (size - pos) / std::max(1, v.stride), pos + ((size - pos) / std::max(1, v.stride)) * v.stride, size);
+    }
+    ReadBinaryFixed(v, f, data + pos, swap, &c);
+    return c;
+  }
+  // Vertices with list properties: walk item by item.
+  c.Reserve(v.count, f.color(), f.intensity >= 0, f.normal());
+  std::vector<size_t> offs(v.props.size());
+  for (size_t i = 0; i < v.count; ++i) {
+    const size_t s = VariableItemSize(v, data + pos, end, swap);
+    if (s == 0) ThrowTruncated(path, v, i, pos, size);
+    size_t o = 0;
+    for (size_t k = 0; k < v.props.size(); ++k) {
+      offs[k] = o;
+      const Property& pr = v.props[k];
+      if (pr.is_list) {
+        const double cnt = LoadAsDouble(data + pos + o, pr.count_type, swap);
+        o += TypeSize(pr.count_type) + size_t(cnt) * TypeSize(pr.type);
+      } else {
+        o += TypeSize(pr.type);
+      }
+    }
+    auto get = [&](int k) { return LoadAsDouble(data + pos + offs[k], v.props[k].type, swap); };
+    c.positions.emplace_back(float(get(f.x)), float(get(f.y)), float(get(f.z)));
+    if (f.color()) {
+      c.colors.push_back({ToColor(get(f.r), v.props[f.r].type), ToColor(get(f.g), v.props[f.g].type),
+                          ToColor(get(f.b), v.props[f.b].type)});
+    }
+    if (f.intensity >= 0) c.intensity.push_back(float(get(f.intensity)));
+    if (f.normal()) c.normals.emplace_back(float(get(f.nx)), float(get(f.ny)), float(get(f.nz)));
+    pos += s;
+  }
+  return c;
+}
+
+// Token reader over ASCII PLY data that keeps the line number for messages.
+class AsciiTokens {
+ public:
+  AsciiTokens(const std::string& path, const char* p, const char* end, size_t line)
+      : path_(path), p_(p), end_(end), line_(line) {}
+  size_t line() const { return line_; }
+  // Returns false at the end of the data.
+  bool Next(const char** b, const char** e) {
+    while (p_ < end_ && (*p_ == ' ' || *p_ == '\t' || *p_ == '\r' || *p_ == '\n')) {
+      if (*p_ == '\n') ++line_;
+      ++p_;
+    }
+    if (p_ >= end_) return false;
+    *b = p_;
+    last_line_ = line_;
+    while (p_ < end_ && *p_ != ' ' && *p_ != '\t' && *p_ != '\r' && *p_ != '\n') ++p_;
+    *e = p_;
+    return true;
+  }
+  double Number(const char* what) {
+    const char *b, *e;
+    if (!Next(&b, &e)) {
+      throw InputError(path_ + ": PLY data is truncated after line " + std::to_string(last_line_) + " (expected " +
+                       what + ")");
+    }
+    double v;
+    const char* s = b;
+    if (*s == '+') ++s;
+    auto r = std::from_chars(s, e, v);
+    if (r.ec == std::errc::result_out_of_range) {
+      v = std::strtod(std::string(b, e).c_str(), nullptr);
+    } else if (r.ec != std::errc() || r.ptr != e) {
+      const std::string tok(b, e);
+      if (Lower(tok) == "nan" || Lower(tok) == "-nan") return std::nan("");
+      if (Lower(tok) == "inf" || Lower(tok) == "+inf") return HUGE_VAL;
+      if (Lower(tok) == "-inf") return -HUGE_VAL;
+      throw InputError(path_ + ": PLY line " + std::to_string(line_) + ": '" + tok + "' is not a number (property '" + what + "')");
+    }
+    return v;
+  }
+
+ private:
+  std::string path_;
+  const char* p_;
+  const char* end_;
+  size_t line_;
+  size_t last_line_ = 0;
+};
+
+Cloud ReadAscii(const std::string& path, const Header& h, const uint8_t* data, size_t size, int vertex_el) {
+  AsciiTokens tok(path, reinterpret_cast<const char*>(data + h.data_offset), reinterpret_cast<const char*>(data + size),
+                  h.data_line);
+  auto skip_item = [&](const Element& e) {
+    for (const Property& p : e.props) {
+      if (p.is_list) {
+        const double cnt = tok.Number("list count");
+        if (!(cnt >= 0) || cnt != std::floor(cnt)) {
+          throw InputError(path + ": PLY line " + std::to_string(tok.line()) + ": bad list count");
+        }
+        for (size_t k = 0; k < size_t(cnt); ++k) tok.Number("list item");
+      } else {
+        tok.Number("value");
+      }
+    }
+  };
+  for (int ei = 0; ei < vertex_el; ++ei) {
+    const Element& e = h.elements[ei];
+    for (size_t i = 0; i < e.count; ++i) skip_item(e);
+  }
+  const Element& v = h.elements[vertex_el];
+  const Fields f = FindFields(v);
+  Cloud c;
+  c.Reserve(v.count, f.color(), f.intensity >= 0, f.normal());
+  std::vector<double> vals(v.props.size());
+  for (size_t i = 0; i < v.count; ++i) {
+    for (size_t k = 0; k < v.props.size(); ++k) {
+      const Property& p = v.props[k];
+      if (p.is_list) {
+        const double cnt = tok.Number("list count");
+        if (!(cnt >= 0) || cnt != std::floor(cnt)) {
+          throw InputError(path + ": PLY line " + std::to_string(tok.line()) + ": bad list count");
+        }
+        for (size_t q = 0; q < size_t(cnt); ++q) tok.Number("list item");
+        vals[k] = 0;
+      } else {
+        vals[k] = tok.Number(p.name.c_str());
+      }
+    }
+    c.positions.emplace_back(float(vals[f.x]), float(vals[f.y]), float(vals[f.z]));
+    if (f.color()) {
+      c.colors.push_back({ToColor(vals[f.r], v.props[f.r].type), ToColor(vals[f.g], v.props[f.g].type),
+                          ToColor(vals[f.b], v.props[f.b].type)});
+    }
+    if (f.intensity >= 0) c.intensity.push_back(float(vals[f.intensity]));
+    if (f.normal()) c.normals.emplace_back(float(vals[f.nx]), float(vals[f.ny]), float(vals[f.nz]));
+  }
+  return c;
+}
+
+// Writes a PLY body into `out` through a buffer.
+class BufferedOut {
+ public:
+  explicit BufferedOut(std::ostream& out) : out_(out) { buf_.reserve(kSize + 256); }
+  ~BufferedOut() { Flush(); }
+  void Bytes(const void* p, size_t n) {
+    const char* c = static_cast<const char*>(p);
+    buf_.insert(buf_.end(), c, c + n);
+    if (buf_.size() >= kSize) Flush();
+  }
+  template <typename T>
+  void Scalar(T v, bool big) {
+    uint8_t b[sizeof(T)];
+    std::memcpy(b, &v, sizeof(T));
+    if (big == HostIsLittle()) std::reverse(b, b + sizeof(T));
+    Bytes(b, sizeof(T));
+  }
+  void Text(const char* p, size_t n) { Bytes(p, n); }
+  void Float(float v) {
+    char tmp[32];
+    auto r = std::to_chars(tmp, tmp + sizeof(tmp), v);
+    Bytes(tmp, r.ptr - tmp);
+  }
+  void Int(int v) {
+    char tmp[16];
+    auto r = std::to_chars(tmp, tmp + sizeof(tmp), v);
+    Bytes(tmp, r.ptr - tmp);
+  }
+  void Flush() {
+    if (!buf_.empty()) out_.write(buf_.data(), static_cast<std::streamsize>(buf_.size()));
+    buf_.clear();
+  }
+
+ private:
+  static constexpr size_t kSize = 1 << 20;
+  std::ostream& out_;
+  std::vector<char> buf_;
+};
+
+}  // namespace
+
+Cloud ReadPly(const std::string& path) {
+  FileBytes file(path);
+  if (file.size() == 0) throw InputError(path + ": file is empty");
+  const Header h = ParseHeader(path, file.data(), file.size());
+  int vertex_el = -1;
+  for (size_t i = 0; i < h.elements.size(); ++i) {
+    if (h.elements[i].name == "vertex") {
+      vertex_el = static_cast<int>(i);
+      break;
+    }
+  }
+  if (vertex_el < 0) throw InputError(path + ": PLY file has no 'vertex' element");
+  const Fields f = FindFields(h.elements[vertex_el]);
+  if (f.x < 0 || f.y < 0 || f.z < 0) throw InputError(path + ": PLY vertices have no x, y and z properties");
+  Cloud c = h.encoding == Encoding::kAscii ? ReadAscii(path, h, file.data(), file.size(), vertex_el)
+                                           : ReadBinary(path, h, file.data(), file.size(), vertex_el);
+  c.RemoveNonFinite();
+  return c;
+}
+
+void WritePly(const std::string& path, const Cloud& cloud, PlyFormat format) {
+  const size_t n = cloud.size();
+  if ((cloud.HasColors() && cloud.colors.size() != n) || (cloud.HasIntensity() && cloud.intensity.size() != n) ||
+      (cloud.HasNormals() && cloud.normals.size() != n)) {
+    throw InputError(path + ": cannot write a cloud whose attributes do not match its point count");
+  }
+  const bool color = cloud.HasColors(), intens = cloud.HasIntensity(), normal = cloud.HasNormals();
+  WriteFileAtomically(path, [&](std::ostream& os) {
+    std::string hdr = "ply\nformat ";
+    hdr += format == PlyFormat::kAscii ? "ascii" : format == PlyFormat::kBinaryBigEndian ? "binary_big_endian"
+                                                                                        : "binary_little_endian";
+    hdr += " 1.0\ncomment written by stationreg\nelement vertex " + std::to_string(n) +
+           "\nproperty float x\nproperty float y\nproperty float z\n";
+    if (color) hdr += "property uchar red\nproperty uchar green\nproperty uchar blue\n";
+    if (intens) hdr += "property float intensity\n";
+    if (normal) hdr += "property float nx\nproperty float ny\nproperty float nz\n";
+    hdr += "end_header\n";
+    BufferedOut out(os);
+    out.Text(hdr.data(), hdr.size());
+    if (format == PlyFormat::kAscii) {
+      for (size_t i = 0; i < n; ++i) {
+        const auto& p = cloud.positions[i];
+        for (int k = 0; k < 3; ++k) {
+          if (k) out.Text(" ", 1);
+          out.Float(p[k]);
+        }
+        if (color) {
+          for (int k = 0; k < 3; ++k) {
+            out.Text(" ", 1);
+            out.Int(cloud.colors[i][k]);
+          }
+        }
+        if (intens) {
+          out.Text(" ", 1);
+          out.Float(cloud.intensity[i]);
+        }
+        if (normal) {
+          for (int k = 0; k < 3; ++k) {
+            out.Text(" ", 1);
+            out.Float(cloud.normals[i][k]);
+          }
+        }
+        out.Text("\n", 1);
+      }
+    } else {
+      const bool big = format == PlyFormat::kBinaryBigEndian;
+      if (!big && HostIsLittle()) {
+        // Native layout: pack records directly.
+        const size_t rec = 12 + (color ? 3 : 0) + (intens ? 4 : 0) + (normal ? 12 : 0);
+        std::vector<uint8_t> chunk;
+        const size_t per = 65536;
+        chunk.resize(per * rec);
+        for (size_t b = 0; b < n; b += per) {
+          const size_t e = std::min(n, b + per);
+          uint8_t* d = chunk.data();
+          for (size_t i = b; i < e; ++i) {
+            std::memcpy(d, cloud.positions[i].data(), 12);
+            d += 12;
+            if (color) {
+              std::memcpy(d, cloud.colors[i].data(), 3);
+              d += 3;
+            }
+            if (intens) {
+              std::memcpy(d, &cloud.intensity[i], 4);
+              d += 4;
+            }
+            if (normal) {
+              std::memcpy(d, cloud.normals[i].data(), 12);
+              d += 12;
+            }
+          }
+          out.Bytes(chunk.data(), size_t(d - chunk.data()));
+        }
+      } else {
+        for (size_t i = 0; i < n; ++i) {
+          for (int k = 0; k < 3; ++k) out.Scalar<float>(cloud.positions[i][k], big);
+          if (color) out.Bytes(cloud.colors[i].data(), 3);
+          if (intens) out.Scalar<float>(cloud.intensity[i], big);
+          if (normal)
+            for (int k = 0; k < 3; ++k) out.Scalar<float>(cloud.normals[i][k], big);
+        }
+      }
+    }
+    out.Flush();
+  });
+}
+
+}  // namespace stationreg

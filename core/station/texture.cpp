@@ -1,0 +1,291 @@
+// RGB texture mapping with a z-buffer. Per image: project every point (parallel over points), build
+// the z-buffer with small splats (parallel over bands of rows, so every pixel has one writer), then
+// test each point against the z-buffer at its pixel and keep the nearest visible projection per
+// pixel. A point takes its colour from the visible image with the best view score. All reductions
+// are order-independent or run in point order within a band, so the result does not depend on the
+// number of threads.
+#include "core/station/texture.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <thread>
+
+#include "core/common/error.h"
+
+namespace stationreg {
+namespace {
+
+int ThreadCount(int requested) {
+  if (requested > 0) return requested;
+  return static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+}
+
+// fn(task) for task in [0, tasks) on up to `threads` threads, tasks handed out in fixed blocks.
+template <typename Fn>
+void ParallelTasks(int tasks, int threads, Fn fn) {
+  threads = std::max(1, std::min(threads, tasks));
+  if (threads == 1) {
+    for (int t = 0; t < tasks; ++t) fn(t);
+    return;
+  }
+  std::vector<std::thread> pool;
+  for (int w = 1; w < threads; ++w) {
+    pool.emplace_back([&, w] {
+      for (int t = w; t < tasks; t += threads) fn(t);
+    });
+  }
+  for (int t = 0; t < tasks; t += threads) fn(t);
+  for (auto& th : pool) th.join();
+}
+
+// Ranges of points for parallel loops.
+struct Chunks {
+  size_t n;
+  int count;
+  Chunks(size_t n_, int threads) : n(n_), count(std::max(1, std::min<int>(threads * 4, int(n_ / 4096) + 1))) {}
+  size_t begin(int i) const { return n * size_t(i) / size_t(count); }
+  size_t end(int i) const { return n * size_t(i + 1) / size_t(count); }
+};
+
+// A projected point: pixel position and camera depth; z = +inf when the point is not in the image.
+struct Projection {
+  float u, v, z;
+};
+
+inline Rgb SampleBilinear(const cv::Mat& img, float u, float v) {
+  const int w = img.cols, h = img.rows;
+  const float uc = std::min(std::max(u, 0.0f), float(w - 1));
+  const float vc = std::min(std::max(v, 0.0f), float(h - 1));
+  const int x0 = std::min(int(uc), w - 1), y0 = std::min(int(vc), h - 1);
+  const int x1 = std::min(x0 + 1, w - 1), y1 = std::min(y0 + 1, h - 1);
+  const float ax = uc - x0, ay = vc - y0;
+  const uint8_t* r0 = img.ptr<uint8_t>(y0);
+  const uint8_t* r1 = img.ptr<uint8_t>(y1);
+  Rgb out;
+  for (int c = 0; c < 3; ++c) {
+    // BGR in the image, RGB in the cloud.
+    const int ch = 2 - c;
+    const float top = r0[3 * x0 + ch] * (1 - ax) + r0[3 * x1 + ch] * ax;
+    const float bot = r1[3 * x0 + ch] * (1 - ax) + r1[3 * x1 + ch] * ax;
+    const float val = top * (1 - ay) + bot * ay;
+    out[c] = static_cast<uint8_t>(std::min(255.0f, std::max(0.0f, val + 0.5f)));
+  }
+  return out;
+}
+
+}  // namespace
+
+void TextureOptions::Check() const {
+  auto bad = [](const std::string& what) { throw InputError("texture options: " + what); };
+  if (!(occlusion_abs_m >= 0) || !std::isfinite(occlusion_abs_m)) bad("occlusion_abs_m must be >= 0");
+  if (!(occlusion_rel >= 0) || !std::isfinite(occlusion_rel)) bad("occlusion_rel must be >= 0");
+  if (splat_radius_px < 0 || splat_radius_px > 16) bad("splat_radius_px must be between 0 and 16");
+  if (!(lookup_radius_px >= 0) || !std::isfinite(lookup_radius_px)) bad("lookup_radius_px must be >= 0");
+  if (threads < 0) bad("threads must be 0 (all cores) or positive");
+}
+
+int32_t PixelPointMap::PointAt(double u, double v, double radius_px) const {
+  if (width_ <= 0 || height_ <= 0 || !std::isfinite(u) || !std::isfinite(v)) return -1;
+  const int cx = static_cast<int>(std::floor(u + 0.5)), cy = static_cast<int>(std::floor(v + 0.5));
+  if (cx >= 0 && cy >= 0 && cx < width_ && cy < height_) {
+    const int32_t here = index_[size_t(cy) * width_ + cx];
+    if (here >= 0) return here;
+  }
+  if (!(radius_px > 0)) return -1;
+  const int r = static_cast<int>(std::ceil(radius_px));
+  const double r2 = radius_px * radius_px;
+  int32_t best = -1;
+  double best_d2 = std::numeric_limits<double>::infinity();
+  for (int y = std::max(0, cy - r); y <= std::min(height_ - 1, cy + r); ++y) {
+    for (int x = std::max(0, cx - r); x <= std::min(width_ - 1, cx + r); ++x) {
+      const int32_t idx = index_[size_t(y) * width_ + x];
+      if (idx < 0) continue;
+      const double d2 = (x - u) * (x - u) + (y - v) * (y - v);
+      if (d2 <= r2 && d2 < best_d2) {
+        best_d2 = d2;
+        best = idx;
+      }
+    }
+  }
+  return best;
+}
+
+TextureMaps ColourStation(const Project& project, Station& station, const TextureOptions& options, JobControl* job) {
+  options.Check();
+  Cloud& cloud = station.cloud;
+  const size_t n = cloud.size();
+  const size_t n_images = station.images.size();
+  const int threads = ThreadCount(options.threads);
+  if (n > size_t(std::numeric_limits<int32_t>::max())) {
+    throw InputError("station '" + station.id + "': too many points to colour (" + std::to_string(n) + ")");
+  }
+
+  // Check every image before any work.
+  std::vector<const PinholeCamera*> cams(n_images);
+  for (size_t k = 0; k < n_images; ++k) {
+    const StationImage& im = station.images[k];
+    const std::string who = "station '" + station.id + "': image " + im.path;
+    auto it = project.cameras.find(im.camera);
+    if (it == project.cameras.end()) throw InputError(who + ": unknown camera '" + im.camera + "'");
+    cams[k] = &it->second;
+    if (im.image.empty()) throw InputError(who + ": the image is not loaded");
+    if (im.image.type() != CV_8UC3) throw InputError(who + ": the image must be 8-bit BGR");
+    if (im.image.cols != cams[k]->width || im.image.rows != cams[k]->height) {
+      throw InputError(who + " is " + std::to_string(im.image.cols) + "x" + std::to_string(im.image.rows) +
+                       " but camera '" + im.camera + "' is " + std::to_string(cams[k]->width) + "x" +
+                       std::to_string(cams[k]->height));
+    }
+  }
+
+  TextureMaps maps;
+  maps.point_image.assign(n, -1);
+  maps.point_u.assign(n, std::numeric_limits<float>::quiet_NaN());
+  maps.point_v.assign(n, std::numeric_limits<float>::quiet_NaN());
+  maps.image_maps.resize(n_images);
+  maps.visible_points.assign(n_images, 0);
+  std::vector<float> best_score(n, -std::numeric_limits<float>::infinity());
+  std::vector<Projection> proj(n);
+  const Chunks chunks(n, threads);
+  const float tol_abs = static_cast<float>(options.occlusion_abs_m);
+  const float tol_rel = static_cast<float>(options.occlusion_rel);
+  const int splat = options.splat_radius_px;
+  const bool has_normals = cloud.HasNormals();
+
+  for (size_t k = 0; k < n_images; ++k) {
+    CheckCancel(job);
+    ReportProgress(job, double(k) / std::max<size_t>(1, n_images), "colouring station " + station.id);
+    const PinholeCamera& cam = *cams[k];
+    const int W = cam.width, H = cam.height;
+    const Mat4 camera_from_station = InverseRigid(station.images[k].station_from_camera);
+    const Eigen::Matrix3d R = camera_from_station.topLeftCorner<3, 3>();
+    const Eigen::Vector3d t = camera_from_station.topRightCorner<3, 1>();
+    const bool distorted = cam.HasDistortion();
+    const float inf = std::numeric_limits<float>::infinity();
+
+    // 1. Project.
+    ParallelTasks(chunks.count, threads, [&](int ci) {
+      for (size_t i = chunks.begin(ci); i < chunks.end(ci); ++i) {
+        const Eigen::Vector3d pc = R * cloud.positions[i].cast<double>() + t;
+        Projection& pr = proj[i];
+        pr.z = inf;
+        if (!(pc.z() > 0)) continue;
+        const double x = pc.x() / pc.z(), y = pc.y() / pc.z();
+        double u, v;
+        if (distorted) {
+          // Far outside the field of view the distortion polynomial folds back; reject those.
+          if (x * x + y * y > 4.0 * ((W * W) / (cam.fx * cam.fx) + (H * H) / (cam.fy * cam.fy))) continue;
+          const Eigen::Vector2d px = cam.NormalizedToPixel({x, y});
+          u = px.x();
+          v = px.y();
+        } else {
+          u = cam.fx * x + cam.cx;
+          v = cam.fy * y + cam.cy;
+        }
+        if (!(u > -0.5 && v > -0.5 && u < W - 0.5 && v < H - 0.5)) continue;
+        pr.u = static_cast<float>(u);
+        pr.v = static_cast<float>(v);
+        pr.z = static_cast<float>(pc.z());
+      }
+    });
+    CheckCancel(job);
+
+    // 2. Z-buffer by bands of rows: a point writes the pixels of its splat that lie in the band.
+    PixelPointMap& map = maps.image_maps[k];
+    map = PixelPointMap(W, H);
+    std::vector<float>& zbuf = map.depth();
+    zbuf.assign(size_t(W) * H, inf);
+    const int bands = std::max(1, std::min(H, threads));
+    auto band_rows = [&](int b, int* y0, int* y1) {
+      *y0 = int(int64_t(H) * b / bands);
+      *y1 = int(int64_t(H) * (b + 1) / bands);
+    };
+    ParallelTasks(bands, threads, [&](int b) {
+      int y0, y1;
+      band_rows(b, &y0, &y1);
+      for (size_t i = 0; i < n; ++i) {
+        const Projection& pr = proj[i];
+        if (pr.z == inf) continue;
+        const int py = int(pr.v + 0.5f);
+        if (py + splat < y0 || py - splat >= y1) continue;
+        const int px = int(pr.u + 0.5f);
+        const int ya = std::max(y0, py - splat), yb = std::min(y1 - 1, py + splat);
+        const int xa = std::max(0, px - splat), xb = std::min(W - 1, px + splat);
+        for (int y = ya; y <= yb; ++y) {
+          float* row = zbuf.data() + size_t(y) * W;
+          for (int x = xa; x <= xb; ++x) row[x] = std::min(row[x], pr.z);
+        }
+      }
+    });
+    CheckCancel(job);
+
+    // 3. Visibility, pixel -> point (nearest projection to the pixel centre, lower index on ties)
+    //    and the best view per point. A point belongs to exactly one band (its own pixel's row).
+    std::vector<float> best_d2(size_t(W) * H, inf);
+    std::vector<size_t> band_visible(bands, 0);
+    const double cxn = cam.cx, cyn = cam.cy;
+    const double half_diag2 = 0.25 * (double(W) * W + double(H) * H);
+    const Eigen::Vector3d cam_centre = station.images[k].station_from_camera.topRightCorner<3, 1>();
+    ParallelTasks(bands, threads, [&](int b) {
+      int y0, y1;
+      band_rows(b, &y0, &y1);
+      size_t visible = 0;
+      for (size_t i = 0; i < n; ++i) {
+        const Projection& pr = proj[i];
+        if (pr.z == inf) continue;
+        const int py = int(pr.v + 0.5f);
+        if (py < y0 || py >= y1) continue;
+        const int px = int(pr.u + 0.5f);
+        const size_t pix = size_t(py) * W + px;
+        const float front = zbuf[pix];
+        if (pr.z > front + tol_abs + tol_rel * front) continue;
+        ++visible;
+        const float du = pr.u - px, dv = pr.v - py;
+        const float d2 = du * du + dv * dv;
+        if (d2 < best_d2[pix]) {
+          best_d2[pix] = d2;
+          map.At(px, py) = static_cast<int32_t>(i);
+        }
+        // View score: 1 at the image centre, 0 at the corners; scaled by how frontal the view is
+        // when the cloud has normals.
+        const double ru = pr.u - cxn, rv = pr.v - cyn;
+        double score = 1.0 - (ru * ru + rv * rv) / half_diag2;
+        if (has_normals) {
+          const Eigen::Vector3d ray = (cam_centre - cloud.positions[i].cast<double>()).normalized();
+          const double c = std::abs(ray.dot(cloud.normals[i].cast<double>().normalized()));
+          if (std::isfinite(c)) score *= 0.25 + 0.75 * c;
+        }
+        const float s = static_cast<float>(score);
+        if (s > best_score[i]) {
+          best_score[i] = s;
+          maps.point_image[i] = static_cast<int32_t>(k);
+          maps.point_u[i] = pr.u;
+          maps.point_v[i] = pr.v;
+        }
+      }
+      band_visible[b] = visible;
+    });
+    for (size_t v : band_visible) maps.visible_points[k] += v;
+  }
+  CheckCancel(job);
+
+  // 4. Colour from the chosen image.
+  const bool had_colors = cloud.HasColors();
+  if (!had_colors) cloud.colors.assign(n, Rgb{128, 128, 128});
+  std::vector<size_t> chunk_coloured(chunks.count, 0);
+  ParallelTasks(chunks.count, threads, [&](int ci) {
+    size_t coloured = 0;
+    for (size_t i = chunks.begin(ci); i < chunks.end(ci); ++i) {
+      const int32_t k = maps.point_image[i];
+      if (k < 0) continue;
+      cloud.colors[i] = SampleBilinear(station.images[k].image, maps.point_u[i], maps.point_v[i]);
+      ++coloured;
+    }
+    chunk_coloured[ci] = coloured;
+  });
+  for (size_t c : chunk_coloured) maps.coloured_points += c;
+  ReportProgress(job, 1.0, "colouring station " + station.id);
+  return maps;
+}
+
+}  // namespace stationreg
