@@ -43,13 +43,20 @@ struct PipelineOptions {
 
 // What the pipeline computed for one station; cached across pairs.
 struct StationData {
-  bool prepared = false;
+  bool prepared = false;       // loaded (and coloured when it has photos)
+  bool has_features = false;   // features computed (stations with photos)
+  bool has_planes = false;     // planes extracted
+  double prepare_seconds = 0;  // time spent preparing it
   TextureMaps maps;
   StationFeatures features;
   std::vector<Plane> planes;
   Eigen::Vector3d origin = Eigen::Vector3d::Zero();  // scanner position in the station frame
 };
 
+// One pair's registration. Coarse (photos or planes) then fine; a pair is ok only when every step
+// it ran succeeded and the stations overlap under the result. When the fine step fails after a good
+// coarse step, the pair is failed ("fine step failed: ...; the coarse estimate is not a result"):
+// a coarse-only answer must be asked for explicitly with Stage::kCoarse.
 struct PairResult {
   std::string target, source;
   bool ok = false;
@@ -105,6 +112,10 @@ class Session {
   const Project& project() const;
   // Loads the station's files and computes texture maps, features and planes (once).
   void PrepareStation(int index, const PipelineOptions& options, JobControl* job = nullptr);
+  // Only what `options` need for registration (features for photos, planes for the fine step or
+  // plane coarse); the rest is computed later when a pair asks for it.
+  void PrepareStationFor(int index, const PipelineOptions& options, bool features, bool planes,
+                         JobControl* job = nullptr);
   const StationData& Data(int index) const;
   PairResult RegisterPair(const std::string& target, const std::string& source,
                           const PipelineOptions& options, const PlaneChoices& choices = {},

@@ -1,0 +1,458 @@
+// Session: prepares stations once, registers pairs (coarse by photos or planes, then fine), and whole
+// projects (pairs in parallel, then the poses of ComposeStations).
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <exception>
+#include <mutex>
+#include <sstream>
+#include <thread>
+#include <unordered_map>
+
+#include "core/common/error.h"
+#include "core/io/project_io.h"
+#include "core/pipeline/export.h"
+#include "core/pipeline/pipeline.h"
+
+namespace stationreg {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double Since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+std::string Fixed(double v, int prec) {
+  std::ostringstream os;
+  os.setf(std::ios::fixed);
+  os.precision(prec);
+  os << v;
+  return os.str();
+}
+
+int ResolveThreads(int requested) {
+  if (requested > 0) return requested;
+  const unsigned h = std::thread::hardware_concurrency();
+  return h ? static_cast<int>(h) : 1;
+}
+
+// Runs task(k) for k in [0, n) on up to `threads` threads; rethrows the exception of the lowest k.
+template <class Task>
+void ParallelTasks(int n, int threads, const Task& task) {
+  if (n <= 0) return;
+  const int t = std::max(1, std::min(threads, n));
+  std::vector<std::exception_ptr> errors(n);
+  std::atomic<int> next{0};
+  std::atomic<bool> failed{false};
+  auto worker = [&]() {
+    for (;;) {
+      const int k = next.fetch_add(1);
+      if (k >= n) return;
+      if (failed) continue;  // do not start new work after a failure
+      try {
+        task(k);
+      } catch (...) {
+        errors[k] = std::current_exception();
+        failed = true;
+      }
+    }
+  };
+  std::vector<std::thread> pool;
+  for (int i = 1; i < t; ++i) pool.emplace_back(worker);
+  worker();
+  for (auto& th : pool) th.join();
+  for (auto& e : errors)
+    if (e) std::rethrow_exception(e);
+}
+
+// Overall progress of parallel tasks: each task reports its own fraction, the parent sees the sum.
+class ProgressHub {
+ public:
+  ProgressHub(JobControl* parent, int tasks, double begin, double end)
+      : parent_(parent), fractions_(tasks, 0.0), begin_(begin), end_(end) {}
+  std::unique_ptr<JobControl> Child(int task, const std::string& label) {
+    if (!parent_) return nullptr;
+    return std::make_unique<JobControl>([this, task, label](double f, const std::string& stage) {
+      Update(task, f, label + ": " + stage);
+    });
+  }
+  void Done(int task, const std::string& label) { Update(task, 1.0, label + ": done"); }
+
+ private:
+  void Update(int task, double f, const std::string& stage) {
+    if (!parent_) return;
+    std::lock_guard<std::mutex> lock(mutex_);
+    fractions_[task] = std::max(fractions_[task], std::clamp(f, 0.0, 1.0));  // never backwards
+    double sum = 0;
+    for (double x : fractions_) sum += x;
+    const double overall = begin_ + (end_ - begin_) * sum / std::max<size_t>(1, fractions_.size());
+    parent_->Report(overall, stage);  // throws Cancelled into the task when cancel was asked
+  }
+  JobControl* parent_;
+  std::mutex mutex_;
+  std::vector<double> fractions_;
+  double begin_, end_;
+};
+
+// A step of a longer job: maps the step's own fraction into [lo, hi] of the parent's and prefixes
+// its stage text.
+std::unique_ptr<JobControl> SubJob(JobControl* parent, double lo, double hi) {
+  if (!parent) return nullptr;
+  return std::make_unique<JobControl>([parent, lo, hi](double f, const std::string& stage) {
+    parent->Report(lo + (hi - lo) * std::clamp(f, 0.0, 1.0), stage);
+  });
+}
+
+// Nearest-point queries against a station's cloud at one radius: a voxel grid of the radius with at
+// most a few points kept per voxel (enough to answer "is there a target point within r").
+class OverlapGrid {
+ public:
+  OverlapGrid(const Cloud& cloud, double radius) : r_(radius) {
+    for (size_t i = 0; i < cloud.size(); ++i) {
+      auto& cell = cells_[Key(cloud.positions[i].cast<double>())];
+      if (cell.size() < kPerCell) cell.push_back(cloud.positions[i]);
+    }
+  }
+  double radius() const { return r_; }
+  // Distance to the nearest kept point within the radius, or +inf.
+  double Nearest(const Vec3& p) const {
+    const int64_t cx = static_cast<int64_t>(std::floor(p.x() / r_)), cy = static_cast<int64_t>(std::floor(p.y() / r_)),
+                  cz = static_cast<int64_t>(std::floor(p.z() / r_));
+    double best = std::numeric_limits<double>::infinity();
+    for (int dx = -1; dx <= 1; ++dx)
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dz = -1; dz <= 1; ++dz) {
+          auto it = cells_.find(Pack(cx + dx, cy + dy, cz + dz));
+          if (it == cells_.end()) continue;
+          for (const auto& q : it->second) best = std::min(best, (q.cast<double>() - p).norm());
+        }
+    return best <= r_ ? best : std::numeric_limits<double>::infinity();
+  }
+
+ private:
+  static constexpr size_t kPerCell = 6;
+  static uint64_t Pack(int64_t x, int64_t y, int64_t z) {
+    const uint64_t m = (uint64_t(1) << 21) - 1;
+    return ((uint64_t(x) & m) << 42) | ((uint64_t(y) & m) << 21) | (uint64_t(z) & m);
+  }
+  uint64_t Key(const Vec3& p) const {
+    return Pack(static_cast<int64_t>(std::floor(p.x() / r_)), static_cast<int64_t>(std::floor(p.y() / r_)),
+                static_cast<int64_t>(std::floor(p.z() / r_)));
+  }
+  double r_;
+  std::unordered_map<uint64_t, std::vector<Eigen::Vector3f>> cells_;
+};
+
+// Up to `n` source points spread evenly over the cloud (a stride, so deterministic).
+std::vector<size_t> Sample(size_t size, size_t n) {
+  std::vector<size_t> out;
+  if (size == 0) return out;
+  const size_t step = std::max<size_t>(1, size / n);
+  for (size_t i = 0; i < size; i += step) out.push_back(i);
+  return out;
+}
+
+const Plane* FindPlane(const std::vector<Plane>& planes, int id) {
+  for (const Plane& p : planes)
+    if (p.id == id) return &p;
+  return nullptr;
+}
+
+}  // namespace
+
+struct Session::Impl {
+  Project project;
+  std::vector<StationData> data;
+  std::vector<std::unique_ptr<std::mutex>> locks;
+  std::mutex grid_lock;
+  std::map<std::pair<int, double>, std::shared_ptr<const OverlapGrid>> grids;
+
+  std::shared_ptr<const OverlapGrid> Grid(int index, double radius) {
+    {
+      std::lock_guard<std::mutex> lock(grid_lock);
+      auto it = grids.find({index, radius});
+      if (it != grids.end()) return it->second;
+    }
+    auto g = std::make_shared<const OverlapGrid>(project.stations[index].cloud, radius);
+    std::lock_guard<std::mutex> lock(grid_lock);
+    return grids.emplace(std::make_pair(index, radius), g).first->second;
+  }
+};
+
+void PipelineOptions::Check() const {
+  texture.Check();
+  coarse.Check();
+  planes.Check();
+  fine.Check();
+  plane_coarse.Check();
+  pose_graph.Check();
+  if (!(overlap_distance_m > 0)) throw InputError("pipeline: overlap_distance_m must be > 0");
+  if (!(min_overlap >= 0 && min_overlap <= 1)) throw InputError("pipeline: min_overlap must be in [0, 1]");
+  if (threads < 0) throw InputError("pipeline: threads must be >= 0 (0 = all cores)");
+}
+
+Session::Session(Project project) : impl_(std::make_unique<Impl>()) {
+  impl_->project = std::move(project);
+  impl_->data.resize(impl_->project.stations.size());
+  for (size_t i = 0; i < impl_->project.stations.size(); ++i) impl_->locks.push_back(std::make_unique<std::mutex>());
+}
+
+Session::~Session() = default;
+
+Project& Session::project() { return impl_->project; }
+const Project& Session::project() const { return impl_->project; }
+
+const StationData& Session::Data(int index) const {
+  if (index < 0 || index >= static_cast<int>(impl_->data.size()))
+    throw InputError("no station with index " + std::to_string(index));
+  return impl_->data[index];
+}
+
+void Session::PrepareStation(int index, const PipelineOptions& options, JobControl* job) {
+  PrepareStationFor(index, options, true, true, job);
+}
+
+void Session::PrepareStationFor(int index, const PipelineOptions& options, bool features, bool planes,
+                                JobControl* job) {
+  if (index < 0 || index >= static_cast<int>(impl_->data.size()))
+    throw InputError("no station with index " + std::to_string(index));
+  std::lock_guard<std::mutex> lock(*impl_->locks[index]);
+  Station& st = impl_->project.stations[index];
+  StationData& d = impl_->data[index];
+  const auto t0 = Clock::now();
+  if (!d.prepared) {
+    if (!st.loaded) LoadStationData(impl_->project, st, SubJob(job, 0.0, 0.2).get());
+    d.origin = StationOrigin(st);
+    if (!st.images.empty()) d.maps = ColourStation(impl_->project, st, options.texture, SubJob(job, 0.2, 0.4).get());
+    d.prepared = true;
+  }
+  if (features && !d.has_features && !st.images.empty()) {
+    d.features = ComputeStationFeatures(st, options.coarse.surf, SubJob(job, 0.4, 0.6).get());
+    d.has_features = true;
+  }
+  if (planes && !d.has_planes) {
+    d.planes = ExtractPlanes(st.cloud, d.origin, options.planes, SubJob(job, 0.6, 1.0).get());
+    d.has_planes = true;
+  }
+  d.prepare_seconds += Since(t0);
+  ReportProgress(job, 1.0, "ready");
+}
+
+PairResult Session::RegisterPair(const std::string& target, const std::string& source,
+                                 const PipelineOptions& options, const PlaneChoices& choices, JobControl* job) {
+  options.Check();
+  const Project& project = impl_->project;
+  const int ti = project.FindStation(target), si = project.FindStation(source);
+  if (ti < 0) throw InputError(project.path + ": pair names station '" + target + "', which is not in the project");
+  if (si < 0) throw InputError(project.path + ": pair names station '" + source + "', which is not in the project");
+  if (ti == si) throw InputError(project.path + ": pair " + target + "-" + source + " registers a station to itself");
+
+  PairResult r;
+  r.target = target;
+  r.source = source;
+  const auto t0 = Clock::now();
+  const Station& T = project.stations[ti];
+  const Station& S = project.stations[si];
+  const bool photos_possible = !T.images.empty() && !S.images.empty();
+  const bool want_photos = options.stage != Stage::kFine &&
+                           (options.coarse_mode == CoarseMode::kPhotos ||
+                            (options.coarse_mode == CoarseMode::kAuto && photos_possible));
+  const bool want_planes = options.stage != Stage::kCoarse || options.coarse_mode == CoarseMode::kPlanes ||
+                           (options.coarse_mode == CoarseMode::kAuto && !photos_possible);
+  PrepareStationFor(ti, options, want_photos, want_planes, nullptr);
+  PrepareStationFor(si, options, want_photos, want_planes, nullptr);
+  const StationData& dt = impl_->data[ti];
+  const StationData& ds = impl_->data[si];
+
+  auto fail = [&](const std::string& why) {
+    r.ok = false;
+    r.reason = why;
+    r.target_from_source = Mat4::Identity();
+    r.seconds = Since(t0);
+    return r;
+  };
+
+  std::optional<Mat4> T_gt;
+  if (T.ground_truth_world_from_station && S.ground_truth_world_from_station)
+    T_gt = InverseRigid(*T.ground_truth_world_from_station) * *S.ground_truth_world_from_station;
+
+  Mat4 initial = Mat4::Identity();
+  if (options.stage == Stage::kFine) {
+    for (const Station* st : {&T, &S}) {
+      if (!st->world_from_station) {
+        return fail("--stage fine starts from the stations' world_from_station, and " + st->id +
+                    " has none: give it in the project or run --stage all");
+      }
+    }
+    initial = InverseRigid(*T.world_from_station) * *S.world_from_station;
+    r.coarse_method = "given";
+  } else {
+    std::string photo_failure;
+    bool have = false;
+    if (options.coarse_mode == CoarseMode::kPhotos && !photos_possible) {
+      return fail("coarse registration by photos needs photos on both stations, and " +
+                  (T.images.empty() ? T.id : S.id) + " has none: use --coarse planes or add its images");
+    }
+    if (want_photos) {
+      r.coarse = CoarseRegister(T, dt.features, dt.maps, S, ds.features, ds.maps, options.coarse,
+                                SubJob(job, 0.0, 0.3).get());
+      if (r.coarse->success) {
+        initial = r.coarse->target_from_source;
+        r.coarse_method = "photos";
+        have = true;
+      } else {
+        photo_failure = r.coarse->reason.empty() ? "no consistent matches" : r.coarse->reason;
+      }
+    }
+    if (!have && options.coarse_mode != CoarseMode::kPhotos) {
+      if (!photo_failure.empty()) r.notes.push_back("photos failed: " + photo_failure + "; coarse from planes");
+      else if (options.coarse_mode == CoarseMode::kAuto)
+        r.notes.push_back("no photos on " + std::string(T.images.empty() ? T.id : S.id) + "; coarse from planes");
+      PrepareStationFor(ti, options, false, true, SubJob(job, 0.3, 0.4).get());
+      PrepareStationFor(si, options, false, true, SubJob(job, 0.4, 0.5).get());
+      r.plane_coarse = PlaneCoarseRegister(T.cloud, dt.planes, S.cloud, ds.planes, options.plane_coarse,
+                                           SubJob(job, 0.5, 0.6).get());
+      if (r.plane_coarse->success) {
+        initial = r.plane_coarse->target_from_source;
+        r.coarse_method = "planes";
+        have = true;
+      }
+    }
+    if (!have) {
+      std::string why = "coarse step failed: ";
+      if (!photo_failure.empty()) why += "photos: " + photo_failure;
+      if (r.plane_coarse) {
+        if (!photo_failure.empty()) why += "; ";
+        why += "planes: " + (r.plane_coarse->reason.empty() ? std::string("no consistent plane triple")
+                                                             : r.plane_coarse->reason);
+      }
+      why += " (check that the stations see the same part of the site)";
+      return fail(why);
+    }
+    if (T_gt) r.coarse_evaluation = ComparePoses(initial, *T_gt);
+  }
+
+  Mat4 final_T = initial;
+  if (options.stage != Stage::kCoarse) {
+    r.fine = FineRegister(T.cloud, dt.planes, S.cloud, ds.planes, initial, options.fine, choices,
+                          SubJob(job, 0.6, 0.9).get());
+    if (!r.fine->success) {
+      return fail("fine step failed: " + (r.fine->reason.empty() ? std::string("no consistent plane pairs") : r.fine->reason) +
+                  "; the coarse estimate is not a result (run --stage coarse to take it as one)");
+    }
+    final_T = r.fine->target_from_source;
+    for (const std::string& n : r.fine->notes) r.notes.push_back("fine: " + n);
+  }
+
+  // No-overlap check: a good-looking transform between stations that do not see the same surfaces
+  // is the worst answer a pair can give.
+  ReportProgress(job, 0.9, "overlap check");
+  const auto grid = impl_->Grid(ti, options.overlap_distance_m);
+  const std::vector<size_t> sample = Sample(S.cloud.size(), 20000);
+  const Mat3 R = final_T.topLeftCorner<3, 3>();
+  const Vec3 t = final_T.topRightCorner<3, 1>();
+  size_t close = 0;
+  for (size_t i : sample)
+    if (std::isfinite(grid->Nearest(R * S.cloud.positions[i].cast<double>() + t))) ++close;
+  r.overlap = sample.empty() ? 0.0 : static_cast<double>(close) / sample.size();
+  if (r.overlap < options.min_overlap) {
+    return fail("no overlap: under the " + std::string(r.fine ? "fine" : "coarse") + " result only " +
+                Fixed(100 * r.overlap, 1) + "% of " + source + " lies within " + Fixed(options.overlap_distance_m, 3) +
+                " m of " + target + " (at least " + Fixed(100 * options.min_overlap, 1) +
+                "% needed): the stations may not see the same part of the site");
+  }
+
+  // Point-to-plane distances of the used planes' source inliers in the overlap, before and after.
+  if (r.fine) {
+    const Mat3 R0 = initial.topLeftCorner<3, 3>();
+    const Vec3 t0v = initial.topRightCorner<3, 1>();
+    for (const PlanePair& pp : r.fine->plane_pairs) {
+      if (!pp.used) continue;
+      const Plane* tp = FindPlane(dt.planes, pp.target_plane);
+      const Plane* sp = FindPlane(ds.planes, pp.source_plane);
+      if (!tp || !sp) continue;
+      const size_t step = std::max<size_t>(1, sp->inliers.size() / 2000);
+      for (size_t k = 0; k < sp->inliers.size(); k += step) {
+        const uint32_t idx = sp->inliers[k];
+        if (idx >= S.cloud.size()) continue;
+        const Vec3 p = S.cloud.positions[idx].cast<double>();
+        const Vec3 after = R * p + t;
+        if (!std::isfinite(grid->Nearest(after))) continue;
+        r.distances_after.push_back(static_cast<float>(tp->SignedDistance(after)));
+        r.distances_before.push_back(static_cast<float>(tp->SignedDistance(R0 * p + t0v)));
+      }
+    }
+  }
+
+  r.ok = true;
+  r.target_from_source = final_T;
+  if (T_gt) r.evaluation = ComparePoses(final_T, *T_gt);
+  r.seconds = Since(t0);
+  ReportProgress(job, 1.0, "done");
+  return r;
+}
+
+ProjectResult Session::RegisterProject(const PipelineOptions& options, JobControl* job) {
+  options.Check();
+  Project& project = impl_->project;
+  if (project.stations.empty()) throw InputError(project.path + ": the project has no stations");
+  const std::string ref = project.ReferenceId();
+  if (project.FindStation(ref) < 0)
+    throw InputError(project.path + ": the reference station '" + ref + "' is not in the project");
+  const auto pairs = project.EffectivePairs();
+  std::vector<int> involved;
+  for (const auto& [t, s] : pairs) {
+    for (const std::string& id : {t, s}) {
+      const int i = project.FindStation(id);
+      if (i < 0) throw InputError(project.path + ": pair " + t + "-" + s + " names station '" + id + "', which is not in the project");
+      if (std::find(involved.begin(), involved.end(), i) == involved.end()) involved.push_back(i);
+    }
+    if (t == s) throw InputError(project.path + ": pair " + t + "-" + s + " registers a station to itself");
+  }
+  std::sort(involved.begin(), involved.end());
+  const int threads = ResolveThreads(options.threads);
+
+  // Stations in parallel; each task's own inner loops get the cores left over.
+  auto inner = [&](int tasks) {
+    PipelineOptions o = options;
+    const int per = std::max(1, threads / std::max(1, tasks));
+    o.texture.threads = per;
+    o.planes.threads = per;
+    o.coarse.surf.threads = per;
+    o.coarse.match.threads = per;
+    o.threads = per;
+    return o;
+  };
+  {
+    const PipelineOptions o = inner(static_cast<int>(involved.size()));
+    ProgressHub hub(job, static_cast<int>(involved.size()), 0.0, 0.5);
+    ParallelTasks(static_cast<int>(involved.size()), threads, [&](int k) {
+      const int i = involved[k];
+      const Station& st = project.stations[i];
+      const bool photos = !st.images.empty() && options.stage != Stage::kFine && options.coarse_mode != CoarseMode::kPlanes;
+      const bool planes = options.stage != Stage::kCoarse || options.coarse_mode == CoarseMode::kPlanes ||
+                          (options.coarse_mode == CoarseMode::kAuto && st.images.empty());
+      auto child = hub.Child(k, "station " + st.id);
+      PrepareStationFor(i, o, photos, planes, child.get());
+      hub.Done(k, "station " + st.id);
+    });
+  }
+
+  ProjectResult result;
+  result.pairs.resize(pairs.size());
+  {
+    const PipelineOptions o = inner(static_cast<int>(pairs.size()));
+    ProgressHub hub(job, static_cast<int>(pairs.size()), 0.5, 1.0);
+    ParallelTasks(static_cast<int>(pairs.size()), threads, [&](int k) {
+      const std::string label = "pair " + pairs[k].first + "-" + pairs[k].second;
+      auto child = hub.Child(k, label);
+      result.pairs[k] = RegisterPair(pairs[k].first, pairs[k].second, o, {}, child.get());
+      hub.Done(k, label + (result.pairs[k].ok ? " ok" : " failed"));
+    });
+  }
+  ComposeStations(project, options, &result);
+  ReportProgress(job, 1.0, "registration done");
+  return result;
+}
+
+}  // namespace stationreg
