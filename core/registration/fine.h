@@ -69,7 +69,17 @@ struct PlaneCoarseOptions {
   double triple_angle_tolerance_deg = 5.0;
   double verify_distance_m = 0.05;
   int max_hypotheses = 20000;
-  unsigned seed = 11;
+  unsigned seed = 11;  // order of the verification sample
+  int top_planes = 15;          // the largest planes of each station form the triples
+  double min_triple_det = 0.3;  // |det| of a triple's normals: how far from parallel (1 = orthogonal)
+  double min_agreement = 0.2;   // below this the best hypothesis is refused
+  // A different alignment (over 5 deg or 0.3 m away) reaching this fraction of the best agreement
+  // makes the result ambiguous (symmetric rooms): failed, not guessed.
+  double ambiguity_ratio = 0.97;
+  // When both stations see a large upward-facing horizontal plane (levelled scanners), only
+  // hypotheses that keep the z axis within twice the triple tolerance are tried.
+  bool use_gravity = true;
+  FineOptions refine;  // the best hypothesis is refined with FineRegister (no fallback axis)
   void Check() const;
 };
 
@@ -79,6 +89,10 @@ struct PlaneCoarseResult {
   Mat4 target_from_source = Mat4::Identity();
   double agreement = 0;  // fraction of source points brought within verify_distance of the target
   int hypotheses = 0;
+  double runner_up_agreement = 0;  // the best clearly different alignment
+  bool gravity_used = false;
+  FineResult refinement;           // FineRegister from the best hypothesis
+  std::vector<std::string> notes;
 };
 
 // Alignment from planes alone, without an initial guess.

@@ -7,7 +7,7 @@
 #include <fstream>
 
 #include "core/common/error.h"
-#include "plane_scenes.h"
+#include "tests/core/plane_scenes.h"
 #include "tests/test_support.h"
 
 namespace stationreg {

@@ -5,7 +5,7 @@
 #include <cmath>
 
 #include "core/common/error.h"
-#include "plane_scenes.h"
+#include "tests/core/plane_scenes.h"
 
 namespace stationreg {
 namespace {
