@@ -38,6 +38,8 @@ void SurfOptions::Check() const {
   if (max_keypoints < 0)
     throw InputError("SURF option max_keypoints must be >= 0, got " + std::to_string(max_keypoints));
   if (threads < 0) throw InputError("SURF option threads must be >= 0, got " + std::to_string(threads));
+  if (!std::isfinite(descriptor_sigma) || descriptor_sigma <= 0)
+    throw InputError("SURF option descriptor_sigma must be > 0, got " + std::to_string(descriptor_sigma));
 }
 
 namespace {
@@ -338,6 +340,48 @@ inline void Haar(const Integral& in, float x, float y, int half, float* dx, floa
   *dy = (ok_a && ok_b) ? (b - t) * area : 0.0f;
 }
 
+// Haar wavelet responses of half-size `h` (any positive real) centred exactly at (x, y). The integral
+// image is read with bilinear interpolation, which gives the exact box sums of the piecewise-constant
+// image over boxes with fractional sides, so the responses vary smoothly with position and scale.
+inline void HaarSubpixel(const Integral& in, float x, float y, float h, float* dx, float* dy) {
+  // Integral index X holds the sum left of the pixel boundary at X - 0.5.
+  const float u0 = x - h + 0.5f, v0 = y - h + 0.5f;
+  const float u2 = x + h + 0.5f, v2 = y + h + 0.5f;
+  if (!(u0 >= 0.0f && v0 >= 0.0f && u2 < static_cast<float>(in.width) && v2 < static_cast<float>(in.height))) {
+    Haar(in, x, y, std::max(1, static_cast<int>(std::lround(h))), dx, dy);
+    return;
+  }
+  const float us[3] = {u0, x + 0.5f, u2}, vs[3] = {v0, y + 0.5f, v2};
+  int ix[3], iy[3];
+  float fx[3], fy[3];
+  for (int k = 0; k < 3; ++k) {
+    ix[k] = static_cast<int>(us[k]);
+    iy[k] = static_cast<int>(vs[k]);
+    fx[k] = us[k] - ix[k];
+    fy[k] = vs[k] - iy[k];
+  }
+  const uint32_t origin = in.at(iy[0], ix[0]);
+  float v[3][3];
+  for (int r = 0; r < 3; ++r) {
+    const uint32_t* a = in.row(iy[r]);
+    const uint32_t* b = a + in.stride;
+    for (int c = 0; c < 3; ++c) {
+      const float a0 = static_cast<float>(static_cast<int32_t>(a[ix[c]] - origin));
+      const float a1 = static_cast<float>(static_cast<int32_t>(a[ix[c] + 1] - origin));
+      const float b0 = static_cast<float>(static_cast<int32_t>(b[ix[c]] - origin));
+      const float b1 = static_cast<float>(static_cast<int32_t>(b[ix[c] + 1] - origin));
+      const float top = a0 + fx[c] * (a1 - a0), bottom = b0 + fx[c] * (b1 - b0);
+      v[r][c] = top + fy[r] * (bottom - top);
+    }
+  }
+  const float left = v[2][1] - v[0][1] - v[2][0] + v[0][0];
+  const float right = v[2][2] - v[0][2] - v[2][1] + v[0][1];
+  const float upper = v[1][2] - v[0][2] - v[1][0] + v[0][0];
+  const float lower = v[2][2] - v[1][2] - v[2][0] + v[1][0];
+  *dx = right - left;
+  *dy = lower - upper;
+}
+
 constexpr double kPi = 3.14159265358979323846;
 
 struct OrientationTable {
@@ -355,13 +399,13 @@ struct OrientationTable {
 
 struct DescriptorTable {
   std::array<float, 20> coord{};     // sample offsets along each axis, in units of the scale
-  std::array<float, 400> weight{};   // Gaussian, sigma 3.3, on the 20 x 20 grid
-  DescriptorTable() {
+  std::array<float, 400> weight{};   // Gaussian of the given sigma (units of the scale), 20 x 20 grid
+  explicit DescriptorTable(double sigma) {
     for (int k = 0; k < 20; ++k) coord[k] = static_cast<float>(k) - 9.5f;
     for (int v = 0; v < 20; ++v)
       for (int u = 0; u < 20; ++u)
         weight[v * 20 + u] = static_cast<float>(
-            std::exp(-(coord[u] * coord[u] + coord[v] * coord[v]) / (2.0 * 3.3 * 3.3)));
+            std::exp(-(coord[u] * coord[u] + coord[v] * coord[v]) / (2.0 * sigma * sigma)));
   }
 };
 
@@ -369,7 +413,6 @@ struct DescriptorTable {
 // evaluated exactly (every window that starts at a sample's angle).
 float Orientation(const Integral& in, const SurfKeypoint& kp, const OrientationTable& table) {
   const float s = kp.size * 1.2f / 9.0f;
-  const int half = std::max(1, static_cast<int>(std::lround(2.0f * s)));  // wavelet size 4 s
   struct Sample {
     float angle, x, y;
   };
@@ -377,7 +420,7 @@ float Orientation(const Integral& in, const SurfKeypoint& kp, const OrientationT
   int n = 0;
   for (size_t k = 0; k < table.offsets.size(); ++k) {
     float dx, dy;
-    Haar(in, kp.x + table.offsets[k][0] * s, kp.y + table.offsets[k][1] * s, half, &dx, &dy);
+    HaarSubpixel(in, kp.x + table.offsets[k][0] * s, kp.y + table.offsets[k][1] * s, 2.0f * s, &dx, &dy);  // size 4 s
     if (dx == 0.0f && dy == 0.0f) continue;
     const float w = table.weights[k];
     samples[n++] = {static_cast<float>(std::atan2(dy, dx)), dx * w, dy * w};
@@ -413,7 +456,6 @@ float Orientation(const Integral& in, const SurfKeypoint& kp, const OrientationT
 void Describe(const Integral& in, const SurfKeypoint& kp, float angle_rad, bool extended,
               const DescriptorTable& table, float* desc) {
   const float s = kp.size * 1.2f / 9.0f;
-  const int half = std::max(1, static_cast<int>(std::lround(s)));  // wavelet size 2 s
   const float co = std::cos(angle_rad), si = std::sin(angle_rad);
   const int dims = extended ? 128 : 64;
   std::fill(desc, desc + dims, 0.0f);
@@ -425,7 +467,7 @@ void Describe(const Integral& in, const SurfKeypoint& kp, float angle_rad, bool 
       const float px = kp.x + a * co - b * si;
       const float py = kp.y + a * si + b * co;
       float dx, dy;
-      Haar(in, px, py, half, &dx, &dy);
+      HaarSubpixel(in, px, py, s, &dx, &dy);  // wavelet size 2 s
       const float w = table.weight[v * 20 + u];
       const float du = w * (dx * co + dy * si);
       const float dv = w * (-dx * si + dy * co);
@@ -505,7 +547,7 @@ SurfFeatures DetectAndDescribeSurf(const cv::Mat& image, const SurfOptions& opti
   const int n = static_cast<int>(kps.size());
   result.descriptors = cv::Mat(n, dims, CV_32F);
   static const OrientationTable ori_table;
-  static const DescriptorTable desc_table;
+  const DescriptorTable desc_table(options.descriptor_sigma);
   ParallelRanges(n, 64, options.threads, [&](int begin, int end) {
     for (int k = begin; k < end; ++k) {
       SurfKeypoint& kp = kps[k];

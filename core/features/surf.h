@@ -14,6 +14,10 @@ struct SurfOptions {
   bool extended = false;             // 128-float descriptor
   int max_keypoints = 0;             // 0 = no limit; else keep the strongest (stable order)
   int threads = 0;                   // 0 = all cores; results do not depend on it
+  // Sigma of the Gaussian weighting the descriptor's Haar responses, in units of the keypoint scale
+  // s = 1.2 size / 9. 3.3 is Bay et al.'s value; on the 7-Scenes pairs 4 gives more correct matches at
+  // a higher precision (bench_features prints both).
+  double descriptor_sigma = 3.3;
   void Check() const;
 };
 

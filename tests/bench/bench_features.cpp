@@ -2,10 +2,10 @@
 //
 // Run (after `ninja -C BUILD bench_features`):
 //   BUILD/bench/bench_features [--data DIR] [--pairs FILE] [--hessian H] [--repeats N]
-//       [--intervals N] [--upright 0|1] [--extended 0|1] [--timing 0|1] [--peers 0|1]
+//       [--descriptor-sigma S] [--octaves N] [--intervals N] [--upright 0|1] [--extended 0|1] [--timing 0|1] [--peers 0|1] [--per-pair 0|1]
 // defaults: --data ../shared/data/7scenes-redkitchen (beside the repo), --pairs ../shared/tools/pairs20.txt,
 // --hessian 200, --repeats 3, SURF's default options, timing and peers on (--peers 0 measures SURF
-// and SIFT only).
+// and SIFT only). A second SURF row with descriptor sigma 4 is added unless that is the one asked for.
 //
 // Matching protocol for every detector: brute-force 2-NN, ratio 0.8, mutual check (L2 for SURF and SIFT,
 // Hamming for ORB and AKAZE; SURF also requires the same Laplacian sign, as the product does). A match
@@ -78,6 +78,7 @@ struct Features {
 struct Detector {
   std::string name;
   bool binary;
+  bool surf;
   std::function<Features(const cv::Mat&, int threads)> run;
 };
 
@@ -168,9 +169,9 @@ int main(int argc, char** argv) {
   const fs::path repo = fs::path(__FILE__).parent_path().parent_path().parent_path();
   std::string data = (repo.parent_path() / "shared/data/7scenes-redkitchen").string();
   std::string pairs_file = (repo.parent_path() / "shared/tools/pairs20.txt").string();
-  double hessian = 200.0;
-  int repeats = 3, intervals = stationreg::SurfOptions().intervals;
-  bool timing = true, peers = true, upright = false, extended = false;
+  double hessian = 200.0, descriptor_sigma = stationreg::SurfOptions().descriptor_sigma;
+  int repeats = 3, intervals = stationreg::SurfOptions().intervals, octaves = stationreg::SurfOptions().octaves;
+  bool timing = true, peers = true, upright = false, extended = false, per_pair = false;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string k = argv[i];
     if (k == "--data") data = argv[i + 1];
@@ -178,7 +179,10 @@ int main(int argc, char** argv) {
     else if (k == "--hessian") hessian = std::atof(argv[i + 1]);
     else if (k == "--repeats") repeats = std::max(1, std::atoi(argv[i + 1]));
     else if (k == "--intervals") intervals = std::atoi(argv[i + 1]);
+    else if (k == "--descriptor-sigma") descriptor_sigma = std::atof(argv[i + 1]);
+    else if (k == "--octaves") octaves = std::atoi(argv[i + 1]);
     else if (k == "--timing") timing = std::atoi(argv[i + 1]) != 0;
+    else if (k == "--per-pair") per_pair = std::atoi(argv[i + 1]) != 0;
     else if (k == "--peers") peers = std::atoi(argv[i + 1]) != 0;
     else if (k == "--upright") upright = std::atoi(argv[i + 1]) != 0;
     else if (k == "--extended") extended = std::atoi(argv[i + 1]) != 0;
@@ -211,28 +215,36 @@ int main(int argc, char** argv) {
   auto sift = cv::SIFT::create();
   auto akaze = cv::AKAZE::create();
   auto orb = cv::ORB::create(5000);
-  std::vector<Detector> detectors = {
-      {"SURF (ours)", false,
-       [&](const cv::Mat& g, int threads) {
-         stationreg::SurfOptions opt;
-         opt.hessian_threshold = hessian;
-         opt.threads = threads;
-         opt.intervals = intervals;
-         opt.upright = upright;
-         opt.extended = extended;
-         const auto s = stationreg::DetectAndDescribeSurf(g, opt);
-         Features f;
-         for (const auto& k : s.keypoints) {
-           f.points.emplace_back(k.x, k.y);
-           f.laplacian.push_back(k.laplacian);
-         }
-         f.descriptors = s.descriptors;
-         return f;
-       }},
-      {"SIFT", false, [&](const cv::Mat& g, int) { return RunOpenCv(sift, g); }},
-      {"AKAZE", true, [&](const cv::Mat& g, int) { return RunOpenCv(akaze, g); }},
-      {"ORB 5000", true, [&](const cv::Mat& g, int) { return RunOpenCv(orb, g); }},
+  auto make_surf = [&](double sigma) {
+    return [&, sigma](const cv::Mat& g, int threads) {
+      stationreg::SurfOptions opt;
+      opt.hessian_threshold = hessian;
+      opt.threads = threads;
+      opt.intervals = intervals;
+      opt.octaves = octaves;
+      opt.upright = upright;
+      opt.extended = extended;
+      opt.descriptor_sigma = sigma;
+      const auto s = stationreg::DetectAndDescribeSurf(g, opt);
+      Features f;
+      for (const auto& k : s.keypoints) {
+        f.points.emplace_back(k.x, k.y);
+        f.laplacian.push_back(k.laplacian);
+      }
+      f.descriptors = s.descriptors;
+      return f;
+    };
   };
+  char surf_name[64];
+  std::snprintf(surf_name, sizeof surf_name, "SURF s%.1f", descriptor_sigma);
+  std::vector<Detector> detectors = {
+      {surf_name, false, true, make_surf(descriptor_sigma)},
+      {"SIFT", false, false, [&](const cv::Mat& g, int) { return RunOpenCv(sift, g); }},
+      {"AKAZE", true, false, [&](const cv::Mat& g, int) { return RunOpenCv(akaze, g); }},
+      {"ORB 5000", true, false, [&](const cv::Mat& g, int) { return RunOpenCv(orb, g); }},
+  };
+  if (!peers) detectors.resize(2);
+  if (descriptor_sigma != 4.0) detectors.push_back({"SURF s4.0", false, true, make_surf(4.0)});
 
   std::printf("SURF hessian threshold %.0f; %zu pairs from %s\n\n", hessian, pairs.size(), pairs_file.c_str());
   std::map<std::string, Frame> cache;
@@ -248,7 +260,6 @@ int main(int argc, char** argv) {
   // scores[detector][bin] = per-pair scores
   std::vector<std::map<std::string, std::vector<Score>>> scores(detectors.size());
   std::map<std::string, Features> surf_cache;
-  if (!peers) detectors.resize(2);
   for (size_t d = 0; d < detectors.size(); ++d) {
     std::map<std::string, Features> feats;
     auto get = [&](const std::string& name) -> const Features& {
@@ -259,8 +270,14 @@ int main(int argc, char** argv) {
     for (const auto& p : pairs) {
       const Features& fa = get(p.a);
       const Features& fb = get(p.b);
-      const auto m = d == 0 ? MatchSurf(fa, fb, 0) : MatchOpenCv(fa, fb, detectors[d].binary);
+      const auto m = detectors[d].surf ? MatchSurf(fa, fb, 0) : MatchOpenCv(fa, fb, detectors[d].binary);
       scores[d][p.bin].push_back(Evaluate(m, fa, fb, frame(p.a), frame(p.b)));
+      if (per_pair) {
+        const Score& s = scores[d][p.bin].back();
+        std::printf("%-12s %-9s %s %s  keypoints %5zu %5zu  matches %4d  verifiable %4d  correct %4d  precision %.2f\n",
+                    detectors[d].name.c_str(), p.bin.c_str(), p.a.c_str(), p.b.c_str(), fa.points.size(),
+                    fb.points.size(), s.matches, s.verifiable, s.correct, s.precision());
+      }
     }
     if (d == 0) surf_cache = feats;
   }
@@ -282,14 +299,18 @@ int main(int argc, char** argv) {
     }
     std::printf("\n");
   }
-  std::printf("%-12s", "SURF/SIFT");
-  for (const auto& b : bins) {
-    std::vector<double> c0, c1, p0, p1;
-    for (const auto& s : scores[0][b]) c0.push_back(s.correct), p0.push_back(s.precision());
-    for (const auto& s : scores[1][b]) c1.push_back(s.correct), p1.push_back(s.precision());
-    std::printf(" | correct %4.2fx prec %4.2fx", Median(c0) / Median(c1), Median(p0) / Median(p1));
+  for (size_t d = 0; d < detectors.size(); ++d) {
+    if (!detectors[d].surf) continue;
+    std::printf("%-12s", (detectors[d].name + "/SIFT").c_str());
+    for (const auto& b : bins) {
+      std::vector<double> c0, c1, p0, p1;
+      for (const auto& s : scores[d][b]) c0.push_back(s.correct), p0.push_back(s.precision());
+      for (const auto& s : scores[1][b]) c1.push_back(s.correct), p1.push_back(s.precision());
+      std::printf(" | correct %4.2fx prec %4.2fx", Median(c0) / Median(c1), Median(p0) / Median(p1));
+    }
+    std::printf("\n");
   }
-  std::printf("\n\n");
+  std::printf("\n");
 
   if (!timing) return 0;
   // Timing: detection + description of one photo, medians over repeats.

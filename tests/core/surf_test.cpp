@@ -296,6 +296,9 @@ TEST(Surf, RejectsInvalidOptionsAndImages) {
   opt = {};
   opt.octaves = 0;
   EXPECT_THROW(DetectAndDescribeSurf(img, opt), InputError);
+  opt = {};
+  opt.descriptor_sigma = 0;
+  EXPECT_THROW(DetectAndDescribeSurf(img, opt), InputError);
   cv::Mat f;
   img.convertTo(f, CV_32F);
   EXPECT_THROW(DetectAndDescribeSurf(f), InputError);
