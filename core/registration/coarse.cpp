@@ -32,6 +32,9 @@ void CoarseOptions::Check() const {
     fail("discontinuity_window_px must lie in [0, 50]");
   if (!(lookup_radius_px >= 0) || !std::isfinite(lookup_radius_px) || lookup_radius_px > 50)
     fail("lookup_radius_px must lie in [0, 50]");
+  if (!(accept_rotation_deg > 0)) fail("accept_rotation_deg must be positive (infinity accepts any fit)");
+  if (!(accept_translation_m > 0)) fail("accept_translation_m must be positive (infinity accepts any fit)");
+  if (!(accept_sigmas >= 0) || !std::isfinite(accept_sigmas)) fail("accept_sigmas must be a non-negative number");
 }
 
 namespace {
@@ -250,16 +253,31 @@ CoarseResult CoarseRegister(const Station& target, const StationFeatures& target
   ReportProgress(job, 1.0, "RANSAC-Kabsch");
   result.iterations = r.iterations;
   result.inliers = int(r.inliers.size());
-  result.inlier_indices = r.inliers;
   result.rmse_m = r.rmse_m;
+  result.rotation_sigma_deg = r.rotation_sigma_deg;
+  result.translation_sigma_m = r.translation_sigma_m;
+  if (!r.success) {
+    // The count says how close it came; nothing is flagged as kept when the fit is refused.
+    result.reason = r.reason;
+    return result;
+  }
+  const double rot_bound = options.accept_sigmas * r.rotation_sigma_deg;
+  const double trans_bound = options.accept_sigmas * r.translation_sigma_m;
+  if (!(rot_bound <= options.accept_rotation_deg) || !(trans_bound <= options.accept_translation_m)) {
+    std::ostringstream os;
+    os.precision(3);
+    os << "uncertain fit: " << r.inliers.size() << " inliers predict up to " << rot_bound << " deg / "
+       << trans_bound * 100 << " cm of error (" << options.accept_sigmas << " sigma), over the "
+       << options.accept_rotation_deg << " deg / " << options.accept_translation_m * 100
+       << " cm accepted (too few or too clustered common features)";
+    result.reason = os.str();
+    return result;
+  }
+  result.inlier_indices = r.inliers;
   std::vector<char> is_inlier(result.target_points.size(), 0);
   for (int k : r.inliers) is_inlier[k] = 1;
   for (ImageMatch& im : result.image_matches)
     im.inlier = im.correspondence >= 0 && is_inlier[im.correspondence];
-  if (!r.success) {
-    result.reason = r.reason;
-    return result;
-  }
   result.success = true;
   result.target_from_source = r.target_from_source;
   return result;

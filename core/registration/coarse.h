@@ -17,7 +17,9 @@ struct RansacKabschOptions {
   double inlier_threshold_m = 0.05;
   double confidence = 0.999;
   int max_iterations = 20000;
-  int min_inliers = 12;
+  // Fewer inliers than this is no evidence of a common view (15, as in common two-view geometric
+  // verification, e.g. COLMAP's min_num_inliers).
+  int min_inliers = 15;
   // Cheap check on a triple before scoring: pairwise distances must agree within this fraction.
   double edge_length_ratio = 0.9;
   unsigned seed = 42;
@@ -31,6 +33,10 @@ struct RansacKabschResult {
   std::vector<int> inliers;  // indices into the correspondences
   double rmse_m = 0;
   int iterations = 0;
+  // Predicted 1-sigma uncertainty of the fit from the inliers' spread and residuals (per-axis noise
+  // estimated from the RMSE): worst-axis rotation, and translation at the source frame's origin.
+  double rotation_sigma_deg = 0;
+  double translation_sigma_m = 0;
 };
 
 // Robust rigid fit: target[i] ~ T * source[i]. Deterministic for a seed.
@@ -51,6 +57,12 @@ struct CoarseOptions {
   int discontinuity_window_px = 2;
   // A feature pixel takes the nearest visible point within this radius (PixelPointMap::PointAt).
   double lookup_radius_px = 2.0;
+  // Acceptance: the fit's predicted error, `accept_sigmas` times its 1-sigma uncertainty, must stay
+  // within the coarse tolerance the fine step starts from. Few or clustered inliers fix the rotation
+  // poorly, and the residuals do not show the lifting's correlated errors, hence 3 sigma.
+  double accept_rotation_deg = 5.0;
+  double accept_translation_m = 0.10;
+  double accept_sigmas = 3.0;
   void Check() const;
 };
 
@@ -79,6 +91,7 @@ struct CoarseResult {
   int inliers = 0;
   double rmse_m = 0;
   int iterations = 0;
+  double rotation_sigma_deg = 0, translation_sigma_m = 0;  // see RansacKabschResult
   std::vector<ImageMatch> image_matches;
   std::vector<Vec3> target_points, source_points;  // the correspondences, each in its station frame
   std::vector<int> inlier_indices;

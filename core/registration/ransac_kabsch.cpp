@@ -84,6 +84,46 @@ double SecondPrincipalSpread(const std::vector<Vec3>& pts, const std::vector<int
   return std::sqrt(std::max(0.0, es.eigenvalues()(1)));  // ascending: (1) is the middle one
 }
 
+// Predicted 1-sigma uncertainty of a least-squares rigid fit. Linearised about the fit, a residual
+// is dtheta x (x_i - c) + dt (x_i the moved source points, c their centroid), so the rotation's
+// information is sum(|q|^2 I - q q^T) / sigma^2 and the translation's N / sigma^2, uncorrelated. At
+// the source origin (moved to t) the translation also picks up the rotation's error times the lever
+// arm t - c.
+void FitUncertainty(const std::vector<Vec3>& source, const std::vector<Vec3>& target, const Mat4& T,
+                    const std::vector<int>& idx, double* rot_sigma_deg, double* trans_sigma_m) {
+  *rot_sigma_deg = *trans_sigma_m = std::numeric_limits<double>::infinity();
+  const size_t n = idx.size();
+  if (n < 3) return;
+  const Mat3 R = T.topLeftCorner<3, 3>();
+  const Vec3 t = T.topRightCorner<3, 1>();
+  Vec3 c = Vec3::Zero();
+  double ss = 0;
+  for (int i : idx) {
+    const Vec3 x = R * source[i] + t;
+    c += x;
+    ss += (x - target[i]).squaredNorm();
+  }
+  c /= double(n);
+  const double dof = 3.0 * double(n) - 6.0;
+  const double sigma2 = dof > 0 ? ss / dof : 0.0;
+  Mat3 A = Mat3::Zero();
+  for (int i : idx) {
+    const Vec3 q = R * source[i] + t - c;
+    A += q.squaredNorm() * Mat3::Identity() - q * q.transpose();
+  }
+  Eigen::SelfAdjointEigenSolver<Mat3> es(A);
+  if (!(es.eigenvalues()(0) > 1e-12 * std::max(1.0, es.eigenvalues()(2)))) return;
+  const Mat3 cov_rot = sigma2 * es.eigenvectors() * es.eigenvalues().cwiseInverse().asDiagonal() *
+                       es.eigenvectors().transpose();
+  const Vec3 d = t - c;
+  Mat3 dx;
+  dx << 0, -d.z(), d.y(), d.z(), 0, -d.x(), -d.y(), d.x(), 0;
+  const Mat3 cov_t = sigma2 / double(n) * Mat3::Identity() + dx * cov_rot * dx.transpose();
+  Eigen::SelfAdjointEigenSolver<Mat3> er(cov_rot), et(cov_t);
+  *rot_sigma_deg = std::sqrt(std::max(0.0, er.eigenvalues()(2))) * 180.0 / M_PI;
+  *trans_sigma_m = std::sqrt(std::max(0.0, et.eigenvalues()(2)));
+}
+
 std::string TooFew(const char* what, size_t n, int m) {
   std::ostringstream os;
   os << "too few " << what << " (" << n << " < " << m << ")";
@@ -198,11 +238,14 @@ RansacKabschResult RansacKabsch(const std::vector<Vec3>& source, const std::vect
     result.reason = TooFew("inliers", inliers.size(), min_needed);
     return result;
   }
-  // Inliers along one line leave the rotation about it free: refuse rather than guess.
+  // Inliers on one line (or in one spot) leave a rotation free: refuse rather than guess.
   if (SecondPrincipalSpread(source, inliers) < th || SecondPrincipalSpread(target, inliers) < th) {
-    result.reason = "degenerate inliers: they lie nearly on one line, rotation about it is undetermined";
+    result.reason =
+        "degenerate inliers: across their second axis they spread less than the inlier threshold (nearly on one "
+        "line or in one spot), so the rotation is undetermined";
     return result;
   }
+  FitUncertainty(source, target, T, inliers, &result.rotation_sigma_deg, &result.translation_sigma_m);
   result.success = true;
   result.target_from_source = T;
   return result;

@@ -79,6 +79,27 @@ TEST(RansacKabsch, NoisyInliersGiveLeastSquaresAccuracy) {
   // 3D noise of 5 mm per axis: residual RMSE near sqrt(3) * 5 mm.
   EXPECT_GT(r.rmse_m, 0.006);
   EXPECT_LT(r.rmse_m, 0.011);
+  // The predicted uncertainty is of the size of the actual error (150 inliers in a 6 m box, 5 mm).
+  EXPECT_GT(r.rotation_sigma_deg, 0.002);
+  EXPECT_LT(r.rotation_sigma_deg, 0.05);
+  EXPECT_GT(r.translation_sigma_m, 0.0002);
+  EXPECT_LT(r.translation_sigma_m, 0.005);
+}
+
+TEST(RansacKabsch, ClusteredInliersPredictALargerUncertainty) {
+  std::vector<Vec3> s, t;
+  std::vector<bool> in;
+  const Mat4 T = TestTransform();
+  MakeCorrespondences(100, 0.0, 0.005, T, 10, &s, &t, &in);
+  const RansacKabschResult wide = RansacKabsch(s, t);
+  for (Vec3& p : s) p *= 0.05;  // the same noise on a 30 cm cluster
+  for (size_t i = 0; i < s.size(); ++i) t[i] = T.topLeftCorner<3, 3>() * s[i] + T.topRightCorner<3, 1>() +
+                                               (t[i] - (T.topLeftCorner<3, 3>() * (s[i] / 0.05) + T.topRightCorner<3, 1>()));
+  RansacKabschOptions o;
+  o.inlier_threshold_m = 0.03;
+  const RansacKabschResult narrow = RansacKabsch(s, t, o);
+  ASSERT_TRUE(wide.success && narrow.success) << narrow.reason;
+  EXPECT_GT(narrow.rotation_sigma_deg, 10 * wide.rotation_sigma_deg);
 }
 
 TEST(RansacKabsch, SameSeedGivesIdenticalResultsAndOtherSeedsAgree) {
@@ -127,9 +148,9 @@ TEST(RansacKabsch, FewerCorrespondencesThanMinInliersFail) {
   std::vector<Vec3> s, t;
   std::vector<bool> in;
   MakeCorrespondences(10, 0.0, 0.0, TestTransform(), 6, &s, &t, &in);
-  const RansacKabschResult r = RansacKabsch(s, t);  // min_inliers 12 by default
+  const RansacKabschResult r = RansacKabsch(s, t);  // min_inliers 15 by default
   EXPECT_FALSE(r.success);
-  EXPECT_EQ(r.reason, "too few correspondences (10 < 12)");
+  EXPECT_EQ(r.reason, "too few correspondences (10 < 15)");
 }
 
 TEST(RansacKabsch, CollinearPointsFailWithReason) {
