@@ -7,3 +7,17 @@ if(STATIONREG_BUILD_UI)
 endif()
 set_target_properties(stationreg PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
 install(TARGETS stationreg RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+
+# The sample project: a small synthetic site made by the simulator at build time (licence-clean; real
+# recordings are never shipped). Regenerated when the simulator changes; a fixed seed gives the same files.
+file(GLOB STATIONREG_SIM_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/core/sim/*.cpp ${PROJECT_SOURCE_DIR}/core/sim/*.h)
+set(STATIONREG_SAMPLE_PROJECT ${PROJECT_BINARY_DIR}/sample/site.stationreg.json)
+add_custom_command(
+  OUTPUT ${STATIONREG_SAMPLE_PROJECT}
+  COMMAND $<TARGET_FILE:stationreg> simulate --out ${PROJECT_BINARY_DIR}/sample --stations 3 --seed 2024
+          --points-per-station 200000 --photos 4 --width 1024 --height 768 --quiet
+  DEPENDS ${STATIONREG_SIM_SOURCES} ${CMAKE_CURRENT_SOURCE_DIR}/cmd_simulate.cpp
+  COMMENT "Simulating the sample project (3 stations) into ${PROJECT_BINARY_DIR}/sample"
+  VERBATIM)
+add_custom_target(stationreg_sample ALL DEPENDS ${STATIONREG_SAMPLE_PROJECT})
+add_dependencies(stationreg_sample stationreg)

@@ -55,23 +55,39 @@ inline double SmoothStep(double e0, double e1, double x) {
 
 // Lattice value in [-1, 1] at integer coordinates.
 inline double LatticeValue(uint64_t seed, int64_t ix, int64_t iy) {
-  return ToUnit(Hash(seed, uint64_t(ix) * 0x9E3779B1ull, uint64_t(iy))) * 2.0 - 1.0;
+  const uint64_t h = Mix64(seed ^ (uint64_t(ix) * 0x9E3779B97F4A7C15ull) ^ (uint64_t(iy) * 0xC2B2AE3D27D4EB4Full));
+  return double(h >> 11) * (2.0 / 9007199254740992.0) - 1.0;
 }
 
-// 2D gradient (Perlin-style) noise, roughly in [-1, 1], period-free.
+// 2D gradient (Perlin-style) noise, roughly in [-1, 1], period-free. Gradients come from a table of
+// 16 directions (cheaper than trigonometry, and just as isotropic for textures).
 inline double GradientNoise(uint64_t seed, double x, double y) {
+  static constexpr double kGrad[16][2] = {
+      {1.0, 0.0},         {0.92388, 0.38268},   {0.70711, 0.70711},   {0.38268, 0.92388},
+      {0.0, 1.0},         {-0.38268, 0.92388},  {-0.70711, 0.70711},  {-0.92388, 0.38268},
+      {-1.0, 0.0},        {-0.92388, -0.38268}, {-0.70711, -0.70711}, {-0.38268, -0.92388},
+      {0.0, -1.0},        {0.38268, -0.92388},  {0.70711, -0.70711},  {0.92388, -0.38268}};
   const double fx = std::floor(x), fy = std::floor(y);
   const int64_t ix = int64_t(fx), iy = int64_t(fy);
   const double dx = x - fx, dy = y - fy;
-  auto grad = [&](int64_t cx, int64_t cy, double px, double py) {
-    const uint64_t h = Hash(seed, uint64_t(cx) * 0x9E3779B1ull, uint64_t(cy));
-    const double a = ToUnit(h) * 6.283185307179586;
-    return std::cos(a) * px + std::sin(a) * py;
+  const uint64_t hx0 = Mix64(seed ^ (uint64_t(ix) * 0x9E3779B97F4A7C15ull));
+  const uint64_t hx1 = Mix64(seed ^ (uint64_t(ix + 1) * 0x9E3779B97F4A7C15ull));
+  auto grad = [&](uint64_t hx, int64_t cy, double px, double py) {
+    const uint64_t h = (hx ^ (uint64_t(cy) * 0xC2B2AE3D27D4EB4Full)) * 0x165667B19E3779F9ull;
+    const double* g = kGrad[(h >> 59) & 15];
+    return g[0] * px + g[1] * py;
   };
-  const double n00 = grad(ix, iy, dx, dy), n10 = grad(ix + 1, iy, dx - 1, dy);
-  const double n01 = grad(ix, iy + 1, dx, dy - 1), n11 = grad(ix + 1, iy + 1, dx - 1, dy - 1);
+  const double n00 = grad(hx0, iy, dx, dy), n10 = grad(hx1, iy, dx - 1, dy);
+  const double n01 = grad(hx0, iy + 1, dx, dy - 1), n11 = grad(hx1, iy + 1, dx - 1, dy - 1);
   const double sx = Smooth5(dx), sy = Smooth5(dy);
   return 1.41421356 * Lerp(Lerp(n00, n10, sx), Lerp(n01, n11, sx), sy);
+}
+
+// An approximately normal value (mean 0, sd 1) from one hash: a sum of four uniforms (for image
+// noise, where the tails do not matter and the logarithm of Box-Muller costs too much).
+inline double ToGaussianFast(uint64_t h) {
+  const double s = double(h & 0xFFFF) + double((h >> 16) & 0xFFFF) + double((h >> 32) & 0xFFFF) + double(h >> 48);
+  return (s / 65535.0 - 2.0) * 1.7320508;
 }
 
 // Value noise in [-1, 1] (cheaper, blockier; good for speckle and grain).

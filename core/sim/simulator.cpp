@@ -73,6 +73,16 @@ double AsWritten(double v) {
   return out;
 }
 
+// Display encoding (gamma 2.2) of a linear value in [0, 1], to 0..255, by table.
+double Encode(double linear) {
+  static const std::vector<float> table = [] {
+    std::vector<float> t(65537);
+    for (int i = 0; i <= 65536; ++i) t[i] = float(255.0 * std::pow(i / 65536.0, 1.0 / 2.2));
+    return t;
+  }();
+  return table[size_t(Clamp01(linear) * 65536.0 + 0.5)];
+}
+
 Ray StationRayToWorld(const Eigen::Matrix4d& W, const Eigen::Vector3d& o, const Eigen::Vector3d& d) {
   return {W.topLeftCorner<3, 3>() * o + W.topRightCorner<3, 1>(), W.topLeftCorner<3, 3>() * d};
 }
@@ -166,8 +176,7 @@ Eigen::Matrix4d Simulator::StationFromCamera(int photo) const {
 Rgb Simulator::ToneMap(const SimStation& st, const Eigen::Vector3d& radiance) const {
   Rgb out;
   for (int c = 0; c < 3; ++c) {
-    const double v = std::pow(Clamp01(radiance[c] * st.exposure * st.white_balance[c]), 1.0 / 2.2);
-    out[c] = uint8_t(std::lround(255.0 * v));
+    out[c] = uint8_t(std::lround(Encode(radiance[c] * st.exposure * st.white_balance[c])));
   }
   return out;
 }
@@ -345,9 +354,9 @@ void Simulator::Photograph(int index, SimStation* st, JobControl* job) const {
         }
         const uint64_t hp = Hash(hs, uint64_t(y), uint64_t(x));
         for (int c = 0; c < 3; ++c) {
-          const double v = 255.0 * std::pow(Clamp01(radiance[c] * st->exposure * st->white_balance[c]), 1.0 / 2.2);
+          const double v = Encode(radiance[c] * st->exposure * st->white_balance[c]);
           const double sigma = 0.8 + 0.15 * std::sqrt(v);
-          const double n = v + sigma * ToGaussian(Hash(hp, uint64_t(c)), Hash(hp, uint64_t(c) + 7));
+          const double n = v + sigma * ToGaussianFast(Hash(hp, uint64_t(c)));
           row[3 * x + (2 - c)] = uint8_t(std::clamp(std::lround(n), 0L, 255L));  // BGR
         }
       }

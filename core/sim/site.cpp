@@ -171,8 +171,11 @@ bool Site::Traverse(const Ray& ray, double t_min, double t_max, Hit* hit) const 
     hit->normal = GroundNormal();
   }
   if (nodes_.empty()) return found;
-  const double inv[3] = {1.0 / ray.dir.x(), 1.0 / ray.dir.y(), 1.0 / ray.dir.z()};
+  // Zero direction components get a huge finite inverse, so no slab test yields NaN.
+  auto safe_inv = [](double d) { return 1.0 / (std::abs(d) < 1e-30 ? (d < 0 ? -1e-30 : 1e-30) : d); };
+  const double inv[3] = {safe_inv(ray.dir.x()), safe_inv(ray.dir.y()), safe_inv(ray.dir.z())};
   const double org[3] = {ray.origin.x(), ray.origin.y(), ray.origin.z()};
+  const bool neg[3] = {inv[0] < 0, inv[1] < 0, inv[2] < 0};
   int stack[64];
   int sp = 0;
   stack[sp++] = 0;
@@ -181,15 +184,14 @@ bool Site::Traverse(const Ray& ray, double t_min, double t_max, Hit* hit) const 
     double t0 = t_min, t1 = best;
     bool miss = false;
     for (int a = 0; a < 3; ++a) {
-      double ta = (node.lo[a] - org[a]) * inv[a], tb = (node.hi[a] - org[a]) * inv[a];
-      if (ta > tb) std::swap(ta, tb);
-      if (!(ta <= t1) || !(tb >= t0)) {  // NaN-safe for rays exactly in a slab plane
-        if (std::isnan(ta) || std::isnan(tb)) continue;
+      const double ta = ((neg[a] ? node.hi[a] : node.lo[a]) - org[a]) * inv[a];
+      const double tb = ((neg[a] ? node.lo[a] : node.hi[a]) - org[a]) * inv[a];
+      t0 = ta > t0 ? ta : t0;
+      t1 = tb < t1 ? tb : t1;
+      if (t0 > t1) {
         miss = true;
         break;
       }
-      t0 = std::max(t0, ta);
-      t1 = std::min(t1, tb);
     }
     if (miss || t0 > t1) continue;
     if (node.count > 0) {
@@ -320,12 +322,12 @@ SiteLayout BuildSite(uint64_t seed, int station_count) {
   // Stations on an arc in front of the corner (the corner of the building is the world origin; the
   // facades face -y and -x), alternating near and far so neighbours stay a few metres apart.
   const int n = station_count;
-  const double arc = std::min(70.0, 25.0 * std::max(1, n - 1));
+  const double arc = std::min(64.0, 20.0 * std::max(1, n - 1));
   std::vector<Eigen::Vector2d> station_xy;
   for (int i = 0; i < n; ++i) {
     const double f = n == 1 ? 0.5 : double(i) / (n - 1);
     const double phi = (225.0 - 0.5 * arc + arc * f + rng.Uniform(-3, 3)) * kPi / 180;
-    const double r = (i % 2 == 0) ? rng.Uniform(8.0, 10.5) : rng.Uniform(12.0, 14.5);
+    const double r = (i % 2 == 0) ? rng.Uniform(7.0, 9.0) : rng.Uniform(10.5, 12.5);
     station_xy.emplace_back(r * std::cos(phi), r * std::sin(phi));
   }
   const Eigen::Vector2d corner_xy(-0.25, -0.25);
@@ -670,7 +672,7 @@ SiteLayout BuildSite(uint64_t seed, int station_count) {
       }
     }
   }
-  const int clutter = 70;
+  const int clutter = 45;
   for (int k = 0, tries = 0; k < clutter && tries < 2000; ++tries) {
     const Eigen::Vector2d c(rng.Uniform(-26, 8), rng.Uniform(-26, 8));
     const double hx = rng.Uniform(0.05, 0.45), hy = rng.Uniform(0.05, 0.35), hz = rng.Uniform(0.04, 0.35);
