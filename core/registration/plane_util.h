@@ -42,6 +42,63 @@ struct CellIndex {
   int64_t x = 0, y = 0, z = 0;
 };
 
+// Sorts (key, value) pairs by key (stable LSD radix sort on the bits in use).
+inline void RadixSortPairs(std::vector<std::pair<uint64_t, uint32_t>>* a) {
+  const size_t n = a->size();
+  if (n < 2) return;
+  uint64_t mx = 0;
+  for (const auto& p : *a) mx = std::max(mx, p.first);
+  int bits = 0;
+  while (bits < 64 && (mx >> bits) != 0) ++bits;
+  std::vector<std::pair<uint64_t, uint32_t>> tmp(n);
+  constexpr int kDigit = 11;
+  std::vector<size_t> count(1u << kDigit);
+  for (int shift = 0; shift < bits; shift += kDigit) {
+    std::fill(count.begin(), count.end(), 0);
+    for (const auto& p : *a) ++count[(p.first >> shift) & ((1u << kDigit) - 1)];
+    size_t sum = 0;
+    for (auto& c : count) {
+      const size_t t = c;
+      c = sum;
+      sum += t;
+    }
+    for (const auto& p : *a) tmp[count[(p.first >> shift) & ((1u << kDigit) - 1)]++] = p;
+    a->swap(tmp);
+  }
+}
+
+// Integer cells of a fixed size over a bounded set of points, keyed so that the key order is the
+// lexicographic order of (x, y, z): the cells of one (x, y) column are consecutive.
+struct CellKeyer {
+  double inv = 1;
+  int64_t x0 = 0, y0 = 0, z0 = 0;
+  uint64_t ny = 1, nz = 1;
+  template <typename P>
+  void Init(const std::vector<P>& pts, double cell) {
+    inv = 1.0 / cell;
+    int64_t lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
+    for (size_t i = 0; i < pts.size(); ++i)
+      for (int k = 0; k < 3; ++k) {
+        const int64_t c = static_cast<int64_t>(std::floor(pts[i](k) * inv));
+        if (i == 0 || c < lo[k]) lo[k] = c;
+        if (i == 0 || c > hi[k]) hi[k] = c;
+      }
+    // One spare cell on each side so that neighbour keys never wrap.
+    x0 = lo[0] - 1;
+    y0 = lo[1] - 1;
+    z0 = lo[2] - 1;
+    ny = static_cast<uint64_t>(hi[1] - lo[1] + 3);
+    nz = static_cast<uint64_t>(hi[2] - lo[2] + 3);
+  }
+  CellIndex Cell(const Eigen::Vector3f& p) const {
+    return {static_cast<int64_t>(std::floor(p.x() * inv)) - x0, static_cast<int64_t>(std::floor(p.y() * inv)) - y0,
+            static_cast<int64_t>(std::floor(p.z() * inv)) - z0};
+  }
+  uint64_t Key(int64_t x, int64_t y, int64_t z) const {
+    return (static_cast<uint64_t>(x) * ny + static_cast<uint64_t>(y)) * nz + static_cast<uint64_t>(z);
+  }
+};
+
 inline uint64_t PackCell(int64_t x, int64_t y, int64_t z) {
   const uint64_t m = (1ull << 21) - 1;
   return ((static_cast<uint64_t>(x) & m) << 42) | ((static_cast<uint64_t>(y) & m) << 21) |

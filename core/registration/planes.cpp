@@ -1,7 +1,7 @@
 // RANSAC plane segmentation of a station cloud.
 //
 // The cloud is subsampled to voxel_m (one centroid per occupied voxel), normals come from PCA over
-// the neighbours within normal_radius_m (hash-grid search), then planes are found one after the
+// a block neighbourhood of about normal_radius_m (moments summed on a hash grid), then planes are found one after the
 // other: each round draws hypotheses (a planar seed point and its normal) with a fixed seed, scores
 // them on a sample of the points still unassigned (distance within distance_threshold_m and normal
 // within normal_angle_deg), takes all inliers of the best, refits, and splits them into connected
@@ -48,73 +48,149 @@ struct Working {
   std::vector<uint32_t> voxel_of_point;  // full-cloud point -> voxel
 };
 
+constexpr uint32_t kNoVoxel = ~0u;
+
+// Voxel centroids; voxels are numbered in key order (x, then y, then z). Non-finite points get no
+// voxel.
 Working Subsample(const Cloud& cloud, double voxel, int threads) {
   Working w;
   const size_t n = cloud.size();
-  const double inv = 1.0 / voxel;
-  std::vector<uint64_t> keys(n);
+  std::vector<Eigen::Vector3f> finite;
+  bool all_finite = true;
+  for (const auto& p : cloud.positions)
+    if (!p.allFinite()) {
+      all_finite = false;
+      break;
+    }
+  if (!all_finite)
+    for (const auto& p : cloud.positions)
+      if (p.allFinite()) finite.push_back(p);
+  planes_detail::CellKeyer K;
+  K.Init(all_finite ? cloud.positions : finite, voxel);
+  std::vector<std::pair<uint64_t, uint32_t>> kv(n);
+  std::vector<uint8_t> ok(n, 1);
   ParallelFor(n, threads, [&](size_t b, size_t e, int) {
     for (size_t i = b; i < e; ++i) {
       const Eigen::Vector3f& p = cloud.positions[i];
-      keys[i] = PackCell(static_cast<int64_t>(std::floor(p.x() * inv)), static_cast<int64_t>(std::floor(p.y() * inv)),
-                         static_cast<int64_t>(std::floor(p.z() * inv)));
+      if (!all_finite && !p.allFinite()) {
+        ok[i] = 0;
+        kv[i] = {~0ull, static_cast<uint32_t>(i)};
+        continue;
+      }
+      const CellIndex c = K.Cell(p);
+      kv[i] = {K.Key(c.x, c.y, c.z), static_cast<uint32_t>(i)};
     }
   });
-  CellMap map;
-  map.Reserve(std::min<size_t>(n, 1u << 20));
-  w.voxel_of_point.resize(n);
-  std::vector<Eigen::Vector3d> sum;
-  std::vector<uint32_t> count;
-  for (size_t i = 0; i < n; ++i) {
-    bool ins = false;
-    const uint32_t v = map.Insert(keys[i], static_cast<uint32_t>(sum.size()), &ins);
-    if (ins) {
-      sum.emplace_back(Eigen::Vector3d::Zero());
-      count.push_back(0);
+  planes_detail::RadixSortPairs(&kv);
+  w.voxel_of_point.assign(n, kNoVoxel);
+  for (size_t r = 0; r < n;) {
+    size_t e = r;
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    while (e < n && kv[e].first == kv[r].first) {
+      sum += cloud.positions[kv[e].second].cast<double>();
+      ++e;
     }
-    w.voxel_of_point[i] = v;
-    sum[v] += cloud.positions[i].cast<double>();
-    ++count[v];
+    if (ok[kv[r].second]) {
+      const uint32_t v = static_cast<uint32_t>(w.pts.size());
+      for (size_t q = r; q < e; ++q) w.voxel_of_point[kv[q].second] = v;
+      w.pts.push_back((sum / static_cast<double>(e - r)).cast<float>());
+    }
+    r = e;
   }
-  w.pts.resize(sum.size());
-  for (size_t v = 0; v < sum.size(); ++v) w.pts[v] = (sum[v] / count[v]).cast<float>();
   return w;
 }
 
+// Normals from PCA over a block neighbourhood: points are bucketed into cells of half the normal
+// radius, each cell keeps its first and second moments, and every occupied cell gets the normal of
+// the 3 x 3 x 3 block of cells around it (a cube of 1.5 normal radii a side), shared by its points.
+// Cells are visited in key order with one forward-moving cursor per neighbouring column, so the
+// search streams through memory.
 void EstimateNormals(Working* w, double radius, int threads) {
   const size_t n = w->pts.size();
-  PointGrid grid(w->pts, radius);
   w->normals.assign(n, Eigen::Vector3f::Zero());
   w->curvature.assign(n, 1.0f);
-  const float r2 = static_cast<float>(radius * radius);
-  ParallelFor(n, threads, [&](size_t b, size_t e, int) {
-    for (size_t i = b; i < e; ++i) {
-      const Eigen::Vector3f& p = w->pts[i];
-      Eigen::Vector3d s = Eigen::Vector3d::Zero();
-      Eigen::Matrix3d ss = Eigen::Matrix3d::Zero();
-      int cnt = 0;
-      grid.ForNeighbourCells(p, [&](uint32_t j) {
-        const Eigen::Vector3f d = w->pts[j] - p;
-        if (d.squaredNorm() > r2) return;
-        const Eigen::Vector3d dd = d.cast<double>();
-        s += dd;
-        ss += dd * dd.transpose();
-        ++cnt;
-      });
+  if (n == 0) return;
+  const double cell = radius / 2;
+  planes_detail::CellKeyer K;
+  K.Init(w->pts, cell);
+  std::vector<std::pair<uint64_t, uint32_t>> kv(n);
+  for (size_t i = 0; i < n; ++i) {
+    const CellIndex c = K.Cell(w->pts[i]);
+    kv[i] = {K.Key(c.x, c.y, c.z), static_cast<uint32_t>(i)};
+  }
+  planes_detail::RadixSortPairs(&kv);
+  struct Moments {
+    double v[10] = {0, 0, 0, 0, 0, 0, 0, 0, 0, 0};  // x y z xx xy xz yy yz zz count
+  };
+  std::vector<uint64_t> keys;
+  std::vector<CellIndex> cells;
+  std::vector<Moments> mom;
+  std::vector<uint32_t> cell_of(n);
+  // Raw moments about one reference point (double sums keep the covariance exact enough).
+  const Eigen::Vector3d ref = w->pts[0].cast<double>();
+  for (size_t r = 0; r < n; ++r) {
+    if (r == 0 || kv[r].first != kv[r - 1].first) {
+      keys.push_back(kv[r].first);
+      cells.push_back(K.Cell(w->pts[kv[r].second]));
+      mom.emplace_back();
+    }
+    cell_of[kv[r].second] = static_cast<uint32_t>(keys.size() - 1);
+    double* m = mom.back().v;
+    const Eigen::Vector3d d = w->pts[kv[r].second].cast<double>() - ref;
+    m[0] += d.x();
+    m[1] += d.y();
+    m[2] += d.z();
+    m[3] += d.x() * d.x();
+    m[4] += d.x() * d.y();
+    m[5] += d.x() * d.z();
+    m[6] += d.y() * d.y();
+    m[7] += d.y() * d.z();
+    m[8] += d.z() * d.z();
+    m[9] += 1;
+  }
+  const size_t nc = keys.size();
+  std::vector<Eigen::Vector3f> cell_normal(nc, Eigen::Vector3f::Zero());
+  std::vector<float> cell_curv(nc, 1.0f);
+  ParallelFor(nc, threads, [&](size_t b, size_t e, int) {
+    size_t cursor[9];
+    for (int j = 0; j < 9; ++j) {
+      const CellIndex& c = cells[b];
+      const uint64_t lo = K.Key(c.x + (j % 3) - 1, c.y + (j / 3) - 1, c.z - 1);
+      cursor[j] = std::lower_bound(keys.begin(), keys.end(), lo) - keys.begin();
+    }
+    for (size_t k = b; k < e; ++k) {
+      const CellIndex& c = cells[k];
+      double a[10] = {0, 0, 0, 0, 0, 0, 0, 0, 0, 0};
+      for (int j = 0; j < 9; ++j) {
+        const uint64_t lo = K.Key(c.x + (j % 3) - 1, c.y + (j / 3) - 1, c.z - 1);
+        size_t& q = cursor[j];
+        while (q < nc && keys[q] < lo) ++q;
+        for (size_t t = q; t < nc && keys[t] <= lo + 2; ++t) {
+          const double* m = mom[t].v;
+          for (int u = 0; u < 10; ++u) a[u] += m[u];
+        }
+      }
+      const double cnt = a[9];
       if (cnt < 4) continue;
-      const Eigen::Vector3d m = s / cnt;
-      const Eigen::Matrix3d cov = ss / cnt - m * m.transpose();
+      const Eigen::Vector3d mean(a[0] / cnt, a[1] / cnt, a[2] / cnt);
+      Eigen::Matrix3d cov;
+      cov << a[3] / cnt, a[4] / cnt, a[5] / cnt, a[4] / cnt, a[6] / cnt, a[7] / cnt, a[5] / cnt, a[7] / cnt, a[8] / cnt;
+      cov -= mean * mean.transpose();
       Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
       es.computeDirect(cov);
       const Eigen::Vector3d ev = es.eigenvalues();
       const double tot = ev.sum();
       if (!(tot > 0)) continue;
-      Eigen::Vector3d nrm = es.eigenvectors().col(0);
+      const Eigen::Vector3d nrm = es.eigenvectors().col(0);
       if (!nrm.allFinite()) continue;
-      w->normals[i] = nrm.normalized().cast<float>();
-      w->curvature[i] = static_cast<float>(std::max(0.0, ev(0)) / tot);
+      cell_normal[k] = nrm.normalized().cast<float>();
+      cell_curv[k] = static_cast<float>(std::max(0.0, ev(0)) / tot);
     }
   });
+  for (size_t i = 0; i < n; ++i) {
+    w->normals[i] = cell_normal[cell_of[i]];
+    w->curvature[i] = cell_curv[cell_of[i]];
+  }
 }
 
 struct Patch {
@@ -390,7 +466,9 @@ std::vector<Plane> ExtractPlanes(const Cloud& cloud, const Eigen::Vector3d& orig
   ParallelFor(n, chunks, [&](size_t b, size_t e, int t) {
     auto& out = part[t];
     for (size_t i = b; i < e; ++i) {
-      const int l = label[w.voxel_of_point[i]];
+      const uint32_t v = w.voxel_of_point[i];
+      if (v == kNoVoxel) continue;
+      const int l = label[v];
       if (l < 0) continue;
       if (std::abs(planes[l].SignedDistance(cloud.positions[i].cast<double>())) <= thr)
         out.emplace_back(static_cast<uint32_t>(l), static_cast<uint32_t>(i));
