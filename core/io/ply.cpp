@@ -12,6 +12,7 @@
 #include <cmath>
 #include <cstring>
 #include <string>
+#include <string_view>
 #include <thread>
 #include <vector>
 
@@ -22,13 +23,16 @@
 namespace stationreg {
 namespace {
 
-// A read-only view of a whole file: mapped when possible, read into memory otherwise.
+// A file opened for reading: its first bytes (enough for the header) in memory, and the whole
+// file mapped (or read) on request.
 class FileBytes {
  public:
   explicit FileBytes(const std::string& path) : path_(path) {
     fd_ = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
     if (fd_ < 0) {
-      throw InputError(path + (errno == ENOENT ? ": file not found" : ": cannot open (" + std::string(std::strerror(errno)) + ")"));
+      const int err = errno;
+      throw InputError(path + (err == ENOENT ? std::string(": file not found")
+                                             : ": cannot open (" + std::string(std::strerror(err)) + ")"));
     }
     struct stat st;
     if (::fstat(fd_, &st) != 0 || !S_ISREG(st.st_mode)) {
@@ -36,25 +40,16 @@ class FileBytes {
       throw InputError(path + ": not a regular file");
     }
     size_ = static_cast<size_t>(st.st_size);
-    if (size_ == 0) return;
-    void* p = ::mmap(nullptr, size_, PROT_READ, MAP_PRIVATE | MAP_POPULATE, fd_, 0);
-    if (p != MAP_FAILED) {
-      map_ = p;
-      ::madvise(p, size_, MADV_SEQUENTIAL);
-      data_ = static_cast<const uint8_t*>(p);
-      return;
-    }
-    buffer_.resize(size_);
-    size_t got = 0;
-    while (got < size_) {
-      const ssize_t n = ::pread(fd_, buffer_.data() + got, size_ - got, static_cast<off_t>(got));
-      if (n <= 0) {
-        ::close(fd_);
-        throw InputError(path + ": read error at byte " + std::to_string(got));
-      }
-      got += static_cast<size_t>(n);
+    // The header: read a prefix that grows until it holds "end_header" (or the whole file).
+    size_t want = std::min<size_t>(size_, 64 << 10);
+    while (true) {
+      ReadPrefix(want);
+      const std::string_view view(reinterpret_cast<const char*>(buffer_.data()), buffer_.size());
+      if (view.find("end_header") != std::string_view::npos || want == size_) break;
+      want = std::min(size_, want * 4);
     }
     data_ = buffer_.data();
+    data_size_ = buffer_.size();
   }
   ~FileBytes() {
     if (map_) ::munmap(map_, size_);
@@ -62,15 +57,44 @@ class FileBytes {
   }
   FileBytes(const FileBytes&) = delete;
   FileBytes& operator=(const FileBytes&) = delete;
+
+  // Makes data() cover the whole file.
+  void MapAll() {
+    if (data_size_ == size_) return;
+    void* p = ::mmap(nullptr, size_, PROT_READ, MAP_PRIVATE | MAP_POPULATE, fd_, 0);
+    if (p != MAP_FAILED) {
+      map_ = p;
+      ::madvise(p, size_, MADV_SEQUENTIAL);
+      data_ = static_cast<const uint8_t*>(p);
+    } else {
+      ReadPrefix(size_);
+      data_ = buffer_.data();
+    }
+    data_size_ = size_;
+  }
   const uint8_t* data() const { return data_; }
+  // Bytes available at data(): the header prefix until MapAll().
   size_t size() const { return size_; }
+  size_t available() const { return data_size_; }
+  int fd() const { return fd_; }
 
  private:
+  void ReadPrefix(size_t want) {
+    size_t got = buffer_.size();
+    buffer_.resize(want);
+    while (got < want) {
+      const ssize_t n = ::pread(fd_, buffer_.data() + got, want - got, static_cast<off_t>(got));
+      if (n <= 0) throw InputError(path_ + ": read error at byte offset " + std::to_string(got));
+      got += static_cast<size_t>(n);
+    }
+  }
+
   std::string path_;
   int fd_ = -1;
   void* map_ = nullptr;
   size_t size_ = 0;
   const uint8_t* data_ = nullptr;
+  size_t data_size_ = 0;
   std::vector<uint8_t> buffer_;
 };
 
@@ -315,37 +339,100 @@ inline uint8_t ToColor(double v, Type t) {
   return static_cast<uint8_t>(std::lround(s));
 }
 
-// Runs fn(begin, end) over [0, n) on up to two threads (the copy loops are memory bound).
-template <typename Fn>
-void SplitRange(size_t n, Fn fn) {
-  const unsigned hw = std::max(1u, std::thread::hardware_concurrency());
-  const size_t parts = (n < (1u << 20)) ? 1 : std::min<size_t>(hw, 4);
-  if (parts <= 1) {
-    fn(size_t(0), n);
-    return;
+// Output arrays are allocated untouched and advised onto huge pages before the first write, so
+// filling hundreds of megabytes costs a few hundred page faults rather than tens of thousands.
+template <typename V>
+void AllocateOutput(V* v, size_t n) {
+  v->clear();
+  v->shrink_to_fit();
+  v->reserve(n);
+  const size_t bytes = n * sizeof(typename V::value_type);
+  if (bytes >= (size_t(4) << 20)) {
+    const uintptr_t page = 4096;
+    const uintptr_t b = (reinterpret_cast<uintptr_t>(v->data()) + page - 1) & ~(page - 1);
+    const uintptr_t e = (reinterpret_cast<uintptr_t>(v->data()) + bytes) & ~(page - 1);
+    if (e > b) ::madvise(reinterpret_cast<void*>(b), e - b, MADV_HUGEPAGE);
   }
-  std::vector<std::thread> threads;
-  const size_t chunk = (n + parts - 1) / parts;
-  for (size_t p = 1; p < parts; ++p) {
-    const size_t b = std::min(n, p * chunk), e = std::min(n, (p + 1) * chunk);
-    threads.emplace_back([=] { fn(b, e); });
-  }
-  fn(0, std::min(n, chunk));
-  for (auto& t : threads) t.join();
+  v->resize(n);
 }
 
-// Copies `count` scalars of property p into dst[i * dst_stride], converting with `conv`.
-template <typename Dst, typename Conv>
-void CopyColumn(const uint8_t* base, size_t n, int stride, const Property& p, bool swap, Dst* dst,
-                size_t dst_stride, Conv conv) {
-  SplitRange(n, [&](size_t b, size_t e) {
-    const uint8_t* src = base + p.offset + b * size_t(stride);
-    Dst* d = dst + b * dst_stride;
+// Decodes `count` fixed-size records starting at `src` (record index `first`) into the cloud's
+// arrays, which are already sized.
+class RecordDecoder {
+ public:
+  RecordDecoder(const Element& e, const Fields& f, bool swap, Cloud* c) : e_(e), f_(f), swap_(swap), c_(c) {
+    const auto& P = e.props;
+    xyz_fast_ = !swap && P[f.x].type == Type::kFloat32 && P[f.y].type == Type::kFloat32 &&
+                P[f.z].type == Type::kFloat32 && P[f.y].offset == P[f.x].offset + 4 &&
+                P[f.z].offset == P[f.x].offset + 8;
+    rgb_fast_ = f.color() && P[f.r].type == Type::kUint8 && P[f.g].type == Type::kUint8 &&
+                P[f.b].type == Type::kUint8 && P[f.g].offset == P[f.r].offset + 1 &&
+                P[f.b].offset == P[f.r].offset + 2;
+  }
+
+  // Returns false when a decoded position is not finite.
+  bool Decode(const uint8_t* src, size_t first, size_t count) const {
+    DecodeAttributes(src, first, count);
+    const float* pos = c_->positions[0].data() + 3 * first;
+    bool finite = true;
+    for (size_t i = 0; i < 3 * count; ++i) finite &= std::isfinite(pos[i]);
+    return finite;
+  }
+
+ private:
+  void DecodeAttributes(const uint8_t* src, size_t first, size_t count) const {
+    const auto& P = e_.props;
+    const size_t stride = size_t(e_.stride);
+    float* pos = c_->positions[0].data() + 3 * first;
+    if (xyz_fast_) {
+      const uint8_t* s = src + P[f_.x].offset;
+      for (size_t i = 0; i < count; ++i, s += stride, pos += 3) std::memcpy(pos, s, 12);
+    } else {
+      auto id = [](double v) { return static_cast<float>(v); };
+      Column(src, count, P[f_.x], pos, 3, id);
+      Column(src, count, P[f_.y], pos + 1, 3, id);
+      Column(src, count, P[f_.z], pos + 2, 3, id);
+    }
+    if (f_.color()) {
+      uint8_t* col = c_->colors[0].data() + 3 * first;
+      if (rgb_fast_) {
+        const uint8_t* s = src + P[f_.r].offset;
+        for (size_t i = 0; i < count; ++i, s += stride, col += 3) {
+          col[0] = s[0];
+          col[1] = s[1];
+          col[2] = s[2];
+        }
+      } else {
+        for (int k = 0; k < 3; ++k) {
+          const Property& p = P[k == 0 ? f_.r : k == 1 ? f_.g : f_.b];
+          const Type t = p.type;
+          Column(src, count, p, col + k, 3, [t](double v) { return ToColor(v, t); });
+        }
+      }
+    }
+    if (f_.intensity >= 0) {
+      Column(src, count, P[f_.intensity], c_->intensity.data() + first, 1,
+             [](double v) { return static_cast<float>(v); });
+    }
+    if (f_.normal()) {
+      float* nor = c_->normals[0].data() + 3 * first;
+      auto id = [](double v) { return static_cast<float>(v); };
+      Column(src, count, P[f_.nx], nor, 3, id);
+      Column(src, count, P[f_.ny], nor + 1, 3, id);
+      Column(src, count, P[f_.nz], nor + 2, 3, id);
+    }
+  }
+
+  // dst[i * dst_stride] = conv(value of property p in record i).
+  template <typename Dst, typename Conv>
+  void Column(const uint8_t* base, size_t n, const Property& p, Dst* dst, size_t dst_stride, Conv conv) const {
+    const size_t stride = size_t(e_.stride);
+    const uint8_t* src = base + p.offset;
     switch (p.type) {
-#define STATIONREG_PLY_CASE(TY, CT)                                                       \
-  case Type::TY:                                                                          \
-    for (size_t i = b; i < e; ++i, src += stride, d += dst_stride)                         \
-      *d = conv(static_cast<double>(LoadSwapped<CT>(src, swap)));                          \
+#define STATIONREG_PLY_CASE(TY, CT)                                   \
+  case Type::TY:                                                      \
+    for (size_t i = 0; i < n; ++i, src += stride, dst += dst_stride) \
+      *dst = conv(static_cast<double>(LoadSwapped<CT>(src, swap_)));  \
     break;
       STATIONREG_PLY_CASE(kInt8, int8_t)
       STATIONREG_PLY_CASE(kUint8, uint8_t)
@@ -353,84 +440,85 @@ void CopyColumn(const uint8_t* base, size_t n, int stride, const Property& p, bo
       STATIONREG_PLY_CASE(kUint16, uint16_t)
       STATIONREG_PLY_CASE(kInt32, int32_t)
       STATIONREG_PLY_CASE(kUint32, uint32_t)
+      STATIONREG_PLY_CASE(kFloat32, float)
       STATIONREG_PLY_CASE(kFloat64, double)
 #undef STATIONREG_PLY_CASE
-      case Type::kFloat32:
-        if (!swap) {
-          for (size_t i = b; i < e; ++i, src += stride, d += dst_stride) {
-            float v;
-            std::memcpy(&v, src, 4);
-            *d = conv(v);
-          }
-        } else {
-          for (size_t i = b; i < e; ++i, src += stride, d += dst_stride) *d = conv(LoadSwapped<float>(src, true));
-        }
-        break;
     }
-  });
+  }
+
+  const Element& e_;
+  const Fields& f_;
+  bool swap_;
+  Cloud* c_;
+  bool xyz_fast_ = false, rgb_fast_ = false;
+};
+
+void AllocateCloud(const Element& e, const Fields& f, Cloud* c) {
+  AllocateOutput(&c->positions, e.count);
+  if (f.color()) AllocateOutput(&c->colors, e.count);
+  if (f.intensity >= 0) AllocateOutput(&c->intensity, e.count);
+  if (f.normal()) AllocateOutput(&c->normals, e.count);
 }
 
+int DecodeThreads(size_t n) {
+  if (n < (size_t(1) << 18)) return 1;
+  return static_cast<int>(std::min(4u, std::max(1u, std::thread::hardware_concurrency())));
+}
+
+// Decodes the records of a fixed-size vertex element that are all in memory.
 void ReadBinaryFixed(const Element& e, const Fields& f, const uint8_t* base, bool swap, Cloud* c) {
-  const size_t n = e.count;
-  const int stride = e.stride;
-  const auto& P = e.props;
-  // positions
-  c->positions.resize(n);
-  float* pos = c->positions.empty() ? nullptr : c->positions[0].data();
-  const bool xyz_fast = !swap && P[f.x].type == Type::kFloat32 && P[f.y].type == Type::kFloat32 &&
-                        P[f.z].type == Type::kFloat32 && P[f.y].offset == P[f.x].offset + 4 &&
-                        P[f.z].offset == P[f.x].offset + 8;
-  if (xyz_fast) {
-    const int off = P[f.x].offset;
-    SplitRange(n, [&](size_t b, size_t en) {
-      const uint8_t* src = base + off + b * size_t(stride);
-      float* d = pos + 3 * b;
-      for (size_t i = b; i < en; ++i, src += stride, d += 3) std::memcpy(d, src, 12);
-    });
-  } else {
-    auto id = [](double v) { return static_cast<float>(v); };
-    CopyColumn(base, n, stride, P[f.x], swap, pos, 3, id);
-    CopyColumn(base, n, stride, P[f.y], swap, pos + 1, 3, id);
-    CopyColumn(base, n, stride, P[f.z], swap, pos + 2, 3, id);
+  AllocateCloud(e, f, c);
+  if (e.count == 0) return;
+  const RecordDecoder dec(e, f, swap, c);
+  const int threads = DecodeThreads(e.count);
+  std::vector<std::thread> pool;
+  for (int t = 0; t < threads; ++t) {
+    const size_t b = e.count * t / threads, en = e.count * (t + 1) / threads;
+    auto job = [&, b, en] { dec.Decode(base + b * size_t(e.stride), b, en - b); };
+    if (t + 1 < threads) pool.emplace_back(job); else job();
   }
-  if (f.color()) {
-    c->colors.resize(n);
-    uint8_t* col = c->colors.empty() ? nullptr : c->colors[0].data();
-    const bool rgb_fast = P[f.r].type == Type::kUint8 && P[f.g].type == Type::kUint8 &&
-                          P[f.b].type == Type::kUint8 && P[f.g].offset == P[f.r].offset + 1 &&
-                          P[f.b].offset == P[f.r].offset + 2;
-    if (rgb_fast) {
-      const int off = P[f.r].offset;
-      SplitRange(n, [&](size_t b, size_t en) {
-        const uint8_t* src = base + off + b * size_t(stride);
-        uint8_t* d = col + 3 * b;
-        for (size_t i = b; i < en; ++i, src += stride, d += 3) {
-          d[0] = src[0];
-          d[1] = src[1];
-          d[2] = src[2];
+  for (auto& th : pool) th.join();
+}
+
+// Decodes a fixed-size vertex element straight from the file with positioned reads into small
+// per-thread buffers that stay in cache: no mapping of the whole file and no page faults on it.
+// Returns false when some position is not finite.
+bool StreamBinaryFixed(const std::string& path, int fd, size_t offset, const Element& e, const Fields& f, bool swap,
+                       Cloud* c) {
+  AllocateCloud(e, f, c);
+  if (e.count == 0) return true;
+  const RecordDecoder dec(e, f, swap, c);
+  const int threads = DecodeThreads(e.count);
+  const size_t stride = size_t(e.stride);
+  const size_t per_chunk = std::max<size_t>(1, (size_t(2) << 20) / stride);
+  std::vector<std::string> errors(threads);
+  std::vector<char> finite(threads, 1);
+  std::vector<std::thread> pool;
+  for (int t = 0; t < threads; ++t) {
+    const size_t b = e.count * t / threads, en = e.count * (t + 1) / threads;
+    auto job = [&, b, en, t] {
+      std::vector<uint8_t> buf(per_chunk * stride);
+      for (size_t i = b; i < en; i += per_chunk) {
+        const size_t n = std::min(per_chunk, en - i);
+        const size_t want = n * stride;
+        size_t got = 0;
+        while (got < want) {
+          const ssize_t r = ::pread(fd, buf.data() + got, want - got, static_cast<off_t>(offset + i * stride + got));
+          if (r <= 0) {
+            errors[t] = path + ": read error at byte offset " + std::to_string(offset + i * stride + got);
+            return;
+          }
+          got += size_t(r);
         }
-      });
-    } else {
-      for (int k = 0; k < 3; ++k) {
-        const Property& p = P[k == 0 ? f.r : k == 1 ? f.g : f.b];
-        const Type t = p.type;
-        CopyColumn(base, n, stride, p, swap, col + k, 3, [t](double v) { return ToColor(v, t); });
+        if (!dec.Decode(buf.data(), i, n)) finite[t] = 0;
       }
-    }
+    };
+    if (t + 1 < threads) pool.emplace_back(job); else job();
   }
-  if (f.intensity >= 0) {
-    c->intensity.resize(n);
-    CopyColumn(base, n, stride, P[f.intensity], swap, c->intensity.data(), 1,
-               [](double v) { return static_cast<float>(v); });
-  }
-  if (f.normal()) {
-    c->normals.resize(n);
-    float* nor = c->normals.empty() ? nullptr : c->normals[0].data();
-    auto id = [](double v) { return static_cast<float>(v); };
-    CopyColumn(base, n, stride, P[f.nx], swap, nor, 3, id);
-    CopyColumn(base, n, stride, P[f.ny], swap, nor + 1, 3, id);
-    CopyColumn(base, n, stride, P[f.nz], swap, nor + 2, 3, id);
-  }
+  for (auto& th : pool) th.join();
+  for (const auto& err : errors)
+    if (!err.empty()) throw InputError(err);
+  return std::all_of(finite.begin(), finite.end(), [](char v) { return v != 0; });
 }
 
 // Size in bytes of one item of an element with list properties starting at p, or 0 when it runs
@@ -662,7 +750,7 @@ class BufferedOut {
 Cloud ReadPly(const std::string& path) {
   FileBytes file(path);
   if (file.size() == 0) throw InputError(path + ": file is empty");
-  const Header h = ParseHeader(path, file.data(), file.size());
+  const Header h = ParseHeader(path, file.data(), file.available());
   int vertex_el = -1;
   for (size_t i = 0; i < h.elements.size(); ++i) {
     if (h.elements[i].name == "vertex") {
@@ -673,8 +761,33 @@ Cloud ReadPly(const std::string& path) {
   if (vertex_el < 0) throw InputError(path + ": PLY file has no 'vertex' element");
   const Fields f = FindFields(h.elements[vertex_el]);
   if (f.x < 0 || f.y < 0 || f.z < 0) throw InputError(path + ": PLY vertices have no x, y and z properties");
-  Cloud c = h.encoding == Encoding::kAscii ? ReadAscii(path, h, file.data(), file.size(), vertex_el)
-                                           : ReadBinary(path, h, file.data(), file.size(), vertex_el);
+  Cloud c;
+  if (h.encoding == Encoding::kAscii) {
+    file.MapAll();
+    c = ReadAscii(path, h, file.data(), file.size(), vertex_el);
+  } else {
+    // Fixed-size records after fixed-size elements: stream them from the file.
+    bool fixed = h.elements[vertex_el].fixed;
+    size_t offset = h.data_offset;
+    for (int i = 0; i < vertex_el && fixed; ++i) {
+      fixed = h.elements[i].fixed;
+      offset += h.elements[i].count * size_t(h.elements[i].stride);
+    }
+    const Element& v = h.elements[vertex_el];
+    if (fixed && offset <= file.size()) {
+      const size_t stride = std::max(1, v.stride);
+      const size_t avail = (file.size() - offset) / stride;
+      if (v.count > avail) {
+        ThrowTruncated(path, v, avail, offset + avail * stride, file.size());
+      }
+      const bool swap = (h.encoding == Encoding::kBig) == HostIsLittle();
+      if (!StreamBinaryFixed(path, file.fd(), offset, v, f, swap, &c)) c.RemoveNonFinite();
+      return c;
+    } else {
+      file.MapAll();
+      c = ReadBinary(path, h, file.data(), file.size(), vertex_el);
+    }
+  }
   c.RemoveNonFinite();
   return c;
 }

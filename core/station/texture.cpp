@@ -1,10 +1,13 @@
-// RGB texture mapping with a z-buffer. Per image: project every point (parallel over points), build
-// the z-buffer with small splats (parallel over bands of rows, so every pixel has one writer), then
-// test each point against the z-buffer at its pixel and keep the nearest visible projection per
-// pixel. A point takes its colour from the visible image with the best view score. All reductions
-// are order-independent or run in point order within a band, so the result does not depend on the
-// number of threads.
+// RGB texture mapping with a z-buffer. Per image: project every point (parallel over points), sort
+// the projected points by pixel row (counting sort, stable), build the z-buffer with small splats
+// (parallel over bands of rows, so every pixel has one writer and the rows stay in cache), then test
+// each point against the z-buffer at its pixel, keep the nearest visible projection per pixel and
+// sample its colour. A point takes its colour from the visible image with the best view score.
+// Every reduction is order-independent or runs in point-index order, so the result does not depend
+// on the number of threads.
 #include "core/station/texture.h"
+
+#include <sys/mman.h>
 
 #include <algorithm>
 #include <cmath>
@@ -48,9 +51,11 @@ struct Chunks {
   size_t end(int i) const { return n * size_t(i + 1) / size_t(count); }
 };
 
-// A projected point: pixel position and camera depth; z = +inf when the point is not in the image.
+// A projected point: pixel position, camera depth and the pixel it falls in (row-major index), or
+// pix = -1 when the point is not in the image.
 struct Projection {
   float u, v, z;
+  int32_t pix;
 };
 
 inline Rgb SampleBilinear(const cv::Mat& img, float u, float v) {
@@ -74,7 +79,32 @@ inline Rgb SampleBilinear(const cv::Mat& img, float u, float v) {
   return out;
 }
 
+// Sizes `v` to n copies of `value`. Large buffers are advised onto huge pages before they are
+// first touched, so filling them takes a few faults instead of one per 4 KiB page.
+template <typename T>
+void AssignLarge(std::vector<T>* v, size_t n, const T& value) {
+  if (v->capacity() < n) {
+    std::vector<T>().swap(*v);
+    v->reserve(n);
+    const size_t bytes = n * sizeof(T);
+    if (bytes >= (size_t(4) << 20)) {
+      const uintptr_t page = 4096;
+      const uintptr_t b = (reinterpret_cast<uintptr_t>(v->data()) + page - 1) & ~(page - 1);
+      const uintptr_t e = (reinterpret_cast<uintptr_t>(v->data()) + bytes) & ~(page - 1);
+      if (e > b) ::madvise(reinterpret_cast<void*>(b), e - b, MADV_HUGEPAGE);
+    }
+  }
+  v->assign(n, value);
+}
+
 }  // namespace
+
+void PixelPointMap::Reset(int width, int height) {
+  width_ = std::max(0, width);
+  height_ = std::max(0, height);
+  AssignLarge(&index_, size_t(width_) * height_, int32_t(-1));
+  AssignLarge(&depth_, size_t(width_) * height_, std::numeric_limits<float>::infinity());
+}
 
 void TextureOptions::Check() const {
   auto bad = [](const std::string& what) { throw InputError("texture options: " + what); };
@@ -117,7 +147,7 @@ TextureMaps ColourStation(const Project& project, Station& station, const Textur
   const size_t n = cloud.size();
   const size_t n_images = station.images.size();
   const int threads = ThreadCount(options.threads);
-  if (n > size_t(std::numeric_limits<int32_t>::max())) {
+  if (n >= size_t(std::numeric_limits<int32_t>::max())) {
     throw InputError("station '" + station.id + "': too many points to colour (" + std::to_string(n) + ")");
   }
 
@@ -139,18 +169,29 @@ TextureMaps ColourStation(const Project& project, Station& station, const Textur
   }
 
   TextureMaps maps;
-  maps.point_image.assign(n, -1);
-  maps.point_u.assign(n, std::numeric_limits<float>::quiet_NaN());
-  maps.point_v.assign(n, std::numeric_limits<float>::quiet_NaN());
+  AssignLarge(&maps.point_image, n, int32_t(-1));
+  AssignLarge(&maps.point_u, n, std::numeric_limits<float>::quiet_NaN());
+  AssignLarge(&maps.point_v, n, std::numeric_limits<float>::quiet_NaN());
   maps.image_maps.resize(n_images);
   maps.visible_points.assign(n_images, 0);
-  std::vector<float> best_score(n, -std::numeric_limits<float>::infinity());
-  std::vector<Projection> proj(n);
+  std::vector<float> best_score;
+  AssignLarge(&best_score, n, -std::numeric_limits<float>::infinity());
+  std::vector<Projection> proj;
+  AssignLarge(&proj, n, Projection{0, 0, 0, -1});
   const Chunks chunks(n, threads);
   const float tol_abs = static_cast<float>(options.occlusion_abs_m);
   const float tol_rel = static_cast<float>(options.occlusion_rel);
   const int splat = options.splat_radius_px;
   const bool has_normals = cloud.HasNormals();
+  const float inf = std::numeric_limits<float>::infinity();
+  // Work buffers reused across images.
+  std::vector<uint32_t> order;
+  std::vector<float> best_d2;
+  std::vector<uint8_t> visible(n, 0);
+  std::vector<Rgb> candidate(n);
+  // Points no image sees keep their colour, or get grey. The cloud changes only at the end, so a
+  // cancelled job leaves it as it was.
+  std::vector<Rgb> colors = cloud.HasColors() ? cloud.colors : std::vector<Rgb>(n, Rgb{128, 128, 128});
 
   for (size_t k = 0; k < n_images; ++k) {
     CheckCancel(job);
@@ -161,20 +202,23 @@ TextureMaps ColourStation(const Project& project, Station& station, const Textur
     const Eigen::Matrix3d R = camera_from_station.topLeftCorner<3, 3>();
     const Eigen::Vector3d t = camera_from_station.topRightCorner<3, 1>();
     const bool distorted = cam.HasDistortion();
-    const float inf = std::numeric_limits<float>::infinity();
+    const double fov_limit2 = 4.0 * ((double(W) * W) / (cam.fx * cam.fx) + (double(H) * H) / (cam.fy * cam.fy));
 
-    // 1. Project.
+    // 1. Project, and count the projected points per pixel row in each chunk.
+    std::vector<std::vector<uint32_t>> row_hist(chunks.count);
     ParallelTasks(chunks.count, threads, [&](int ci) {
+      std::vector<uint32_t>& hist = row_hist[ci];
+      hist.assign(H, 0);
       for (size_t i = chunks.begin(ci); i < chunks.end(ci); ++i) {
         const Eigen::Vector3d pc = R * cloud.positions[i].cast<double>() + t;
         Projection& pr = proj[i];
-        pr.z = inf;
+        pr.pix = -1;
         if (!(pc.z() > 0)) continue;
         const double x = pc.x() / pc.z(), y = pc.y() / pc.z();
         double u, v;
         if (distorted) {
           // Far outside the field of view the distortion polynomial folds back; reject those.
-          if (x * x + y * y > 4.0 * ((W * W) / (cam.fx * cam.fx) + (H * H) / (cam.fy * cam.fy))) continue;
+          if (x * x + y * y > fov_limit2) continue;
           const Eigen::Vector2d px = cam.NormalizedToPixel({x, y});
           u = px.x();
           v = px.y();
@@ -186,29 +230,57 @@ TextureMaps ColourStation(const Project& project, Station& station, const Textur
         pr.u = static_cast<float>(u);
         pr.v = static_cast<float>(v);
         pr.z = static_cast<float>(pc.z());
+        const int px = std::min(W - 1, int(u + 0.5)), py = std::min(H - 1, int(v + 0.5));
+        pr.pix = py * W + px;
+        ++hist[py];
       }
     });
     CheckCancel(job);
 
-    // 2. Z-buffer by bands of rows: a point writes the pixels of its splat that lie in the band.
+    // 2. Order the projected points by pixel row (then by index), so that the z-buffer and the
+    //    maps are filled row by row with the rows in cache.
+    std::vector<uint32_t> row_begin(H + 1);
+    std::vector<std::vector<uint32_t>> chunk_start(chunks.count, std::vector<uint32_t>(H));
+    {
+      uint32_t running = 0;
+      for (int y = 0; y < H; ++y) {
+        row_begin[y] = running;
+        for (int ci = 0; ci < chunks.count; ++ci) {
+          chunk_start[ci][y] = running;
+          running += row_hist[ci][y];
+        }
+      }
+      row_begin[H] = running;
+    }
+    order.resize(row_begin[H]);
+    ParallelTasks(chunks.count, threads, [&](int ci) {
+      std::vector<uint32_t>& next = chunk_start[ci];
+      for (size_t i = chunks.begin(ci); i < chunks.end(ci); ++i) {
+        const int32_t pix = proj[i].pix;
+        if (pix >= 0) order[next[pix / W]++] = static_cast<uint32_t>(i);
+      }
+    });
+    // Bands of rows holding similar numbers of points, one task each.
+    const int bands = std::max(1, std::min(H, threads * 2));
+    std::vector<int> band_y(bands + 1, H);
+    band_y[0] = 0;
+    for (int b = 1, y = 0; b < bands; ++b) {
+      const uint64_t target = uint64_t(row_begin[H]) * b / bands;
+      while (y < H && row_begin[y] < target) ++y;
+      band_y[b] = std::max(y, band_y[b - 1]);
+    }
+
+    // 3. Z-buffer: each band writes only its own rows, from the points whose splat reaches them.
     PixelPointMap& map = maps.image_maps[k];
-    map = PixelPointMap(W, H);
+    map.Reset(W, H);
     std::vector<float>& zbuf = map.depth();
-    zbuf.assign(size_t(W) * H, inf);
-    const int bands = std::max(1, std::min(H, threads));
-    auto band_rows = [&](int b, int* y0, int* y1) {
-      *y0 = int(int64_t(H) * b / bands);
-      *y1 = int(int64_t(H) * (b + 1) / bands);
-    };
     ParallelTasks(bands, threads, [&](int b) {
-      int y0, y1;
-      band_rows(b, &y0, &y1);
-      for (size_t i = 0; i < n; ++i) {
-        const Projection& pr = proj[i];
-        if (pr.z == inf) continue;
-        const int py = int(pr.v + 0.5f);
-        if (py + splat < y0 || py - splat >= y1) continue;
-        const int px = int(pr.u + 0.5f);
+      const int y0 = band_y[b], y1 = band_y[b + 1];
+      if (y0 >= y1) return;
+      const uint32_t first = row_begin[std::max(0, y0 - splat)], last = row_begin[std::min(H, y1 + splat)];
+      for (uint32_t o = first; o < last; ++o) {
+        const Projection& pr = proj[order[o]];
+        const int py = pr.pix / W, px = pr.pix - py * W;
         const int ya = std::max(y0, py - splat), yb = std::min(y1 - 1, py + splat);
         const int xa = std::max(0, px - splat), xb = std::min(W - 1, px + splat);
         for (int y = ya; y <= yb; ++y) {
@@ -219,35 +291,45 @@ TextureMaps ColourStation(const Project& project, Station& station, const Textur
     });
     CheckCancel(job);
 
-    // 3. Visibility, pixel -> point (nearest projection to the pixel centre, lower index on ties)
-    //    and the best view per point. A point belongs to exactly one band (its own pixel's row).
-    std::vector<float> best_d2(size_t(W) * H, inf);
+    // 4. Visibility and pixel -> point: the visible point whose projection is nearest the pixel
+    //    centre (lower index on ties, as points come in index order within a row).
+    AssignLarge(&best_d2, size_t(W) * H, inf);
+    std::fill(visible.begin(), visible.end(), 0);
     std::vector<size_t> band_visible(bands, 0);
+    const cv::Mat& image = station.images[k].image;
+    ParallelTasks(bands, threads, [&](int b) {
+      size_t count = 0;
+      for (uint32_t o = row_begin[band_y[b]]; o < row_begin[band_y[b + 1]]; ++o) {
+        const uint32_t i = order[o];
+        const Projection& pr = proj[i];
+        const float front = zbuf[pr.pix];
+        if (pr.z > front + tol_abs + tol_rel * front) continue;
+        visible[i] = 1;
+        // Sampled here, in row order, while the image rows are in cache.
+        candidate[i] = SampleBilinear(image, pr.u, pr.v);
+        ++count;
+        const int py = pr.pix / W, px = pr.pix - py * W;
+        const float du = pr.u - px, dv = pr.v - py;
+        const float d2 = du * du + dv * dv;
+        if (d2 < best_d2[pr.pix]) {
+          best_d2[pr.pix] = d2;
+          map.At(px, py) = static_cast<int32_t>(i);
+        }
+      }
+      band_visible[b] = count;
+    });
+    CheckCancel(job);
+
+    // 5. Best view per point. View score: 1 at the image centre, 0 at the corners; scaled by how
+    //    frontal the view is when the cloud has normals. Strictly better wins, so the lower image
+    //    index keeps a tie.
     const double cxn = cam.cx, cyn = cam.cy;
     const double half_diag2 = 0.25 * (double(W) * W + double(H) * H);
     const Eigen::Vector3d cam_centre = station.images[k].station_from_camera.topRightCorner<3, 1>();
-    ParallelTasks(bands, threads, [&](int b) {
-      int y0, y1;
-      band_rows(b, &y0, &y1);
-      size_t visible = 0;
-      for (size_t i = 0; i < n; ++i) {
+    ParallelTasks(chunks.count, threads, [&](int ci) {
+      for (size_t i = chunks.begin(ci); i < chunks.end(ci); ++i) {
+        if (!visible[i]) continue;
         const Projection& pr = proj[i];
-        if (pr.z == inf) continue;
-        const int py = int(pr.v + 0.5f);
-        if (py < y0 || py >= y1) continue;
-        const int px = int(pr.u + 0.5f);
-        const size_t pix = size_t(py) * W + px;
-        const float front = zbuf[pix];
-        if (pr.z > front + tol_abs + tol_rel * front) continue;
-        ++visible;
-        const float du = pr.u - px, dv = pr.v - py;
-        const float d2 = du * du + dv * dv;
-        if (d2 < best_d2[pix]) {
-          best_d2[pix] = d2;
-          map.At(px, py) = static_cast<int32_t>(i);
-        }
-        // View score: 1 at the image centre, 0 at the corners; scaled by how frontal the view is
-        // when the cloud has normals.
         const double ru = pr.u - cxn, rv = pr.v - cyn;
         double score = 1.0 - (ru * ru + rv * rv) / half_diag2;
         if (has_normals) {
@@ -255,35 +337,22 @@ TextureMaps ColourStation(const Project& project, Station& station, const Textur
           const double c = std::abs(ray.dot(cloud.normals[i].cast<double>().normalized()));
           if (std::isfinite(c)) score *= 0.25 + 0.75 * c;
         }
-        const float s = static_cast<float>(score);
-        if (s > best_score[i]) {
-          best_score[i] = s;
+        const float sc = static_cast<float>(score);
+        if (sc > best_score[i]) {
+          best_score[i] = sc;
           maps.point_image[i] = static_cast<int32_t>(k);
           maps.point_u[i] = pr.u;
           maps.point_v[i] = pr.v;
+          colors[i] = candidate[i];
         }
       }
-      band_visible[b] = visible;
     });
     for (size_t v : band_visible) maps.visible_points[k] += v;
   }
   CheckCancel(job);
 
-  // 4. Colour from the chosen image.
-  const bool had_colors = cloud.HasColors();
-  if (!had_colors) cloud.colors.assign(n, Rgb{128, 128, 128});
-  std::vector<size_t> chunk_coloured(chunks.count, 0);
-  ParallelTasks(chunks.count, threads, [&](int ci) {
-    size_t coloured = 0;
-    for (size_t i = chunks.begin(ci); i < chunks.end(ci); ++i) {
-      const int32_t k = maps.point_image[i];
-      if (k < 0) continue;
-      cloud.colors[i] = SampleBilinear(station.images[k].image, maps.point_u[i], maps.point_v[i]);
-      ++coloured;
-    }
-    chunk_coloured[ci] = coloured;
-  });
-  for (size_t c : chunk_coloured) maps.coloured_points += c;
+  for (int32_t k : maps.point_image) maps.coloured_points += k >= 0 ? 1 : 0;
+  cloud.colors.swap(colors);
   ReportProgress(job, 1.0, "colouring station " + station.id);
   return maps;
 }

@@ -27,6 +27,9 @@ class PixelPointMap {
  public:
   PixelPointMap() = default;
   PixelPointMap(int width, int height) : width_(width), height_(height), index_(size_t(width) * height, -1) {}
+  // Resizes to width x height with every pixel empty (-1) and depth() cleared to +inf, allocating
+  // large maps so that filling them is cheap.
+  void Reset(int width, int height);
   int width() const { return width_; }
   int height() const { return height_; }
   // The nearest visible point to pixel (u, v) within `radius_px`, or -1.
