@@ -7,10 +7,13 @@
 // Run (Release build; the peer needs Debian's python3-open3d and takes ~15 s a pair, one thread):
 //   ninja -C build bench_coarse
 //   build/bench/bench_coarse [--data DIR] [--limit N_PER_BIN] [--threads N]
-//                            [--peer-csv FILE | --no-peer] [--csv OUT.csv]
-// DIR defaults to ../shared/data/7scenes-redkitchen beside the repository. Without --peer-csv the
-// benchmark runs ../shared/tools/open3d_baseline.py (PEER_RESULTS in a temporary folder) after our
-// pairs and reads its "ransac" rows; --peer-csv reuses a CSV that script wrote earlier.
+//                            [--peer-full | --peer-csv FILE | --no-peer] [--csv OUT.csv]
+// DIR defaults to ../shared/data/7scenes-redkitchen beside the repository. The peer runs after our
+// pairs, on the same pairs: by default only its coarse step (the `coarse` function of
+// ../shared/tools/open3d_baseline.py, imported, with that script's settings: 5 cm voxels, FPFH,
+// RANSAC 100k iterations / 0.999); --peer-full runs the whole script (all 80 pairs, every method,
+// much slower; PEER_RESULTS in a temporary folder) and reads its "ransac" rows; --peer-csv reuses a
+// CSV the script wrote earlier.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -170,7 +173,8 @@ std::map<std::string, Outcome> ReadPeerCsv(const std::string& path) {
   }
   std::string line;
   std::getline(in, line);
-  auto split = [](const std::string& s) {
+  auto split = [](std::string s) {
+    if (!s.empty() && s.back() == '\r') s.pop_back();  // Python's csv writes CRLF
     std::vector<std::string> f;
     std::stringstream ss(s);
     std::string x;
@@ -183,6 +187,10 @@ std::map<std::string, Outcome> ReadPeerCsv(const std::string& path) {
   };
   const int ca = col("frame_a"), cb = col("frame_b"), cm = col("method"), cr = col("rot_err_deg"),
             ct = col("trans_err_m"), cs = col("t_coarse_s");
+  if (std::max({ca, cb, cm, cr, ct, cs}) >= int(header.size())) {
+    std::cerr << "peer CSV " << path << " lacks a needed column\n";
+    return out;
+  }
   while (std::getline(in, line)) {
     const std::vector<std::string> f = split(line);
     if (int(f.size()) < int(header.size()) || f[cm] != "ransac") continue;
@@ -195,6 +203,49 @@ std::map<std::string, Outcome> ReadPeerCsv(const std::string& path) {
     out[f[ca] + " " + f[cb]] = o;
   }
   return out;
+}
+
+// Open3D's coarse step alone on our pairs, through the peer script's own functions.
+std::map<std::string, Outcome> RunPeerCoarse(const std::string& data_dir, const std::vector<PairSpec>& pairs,
+                                             const fs::path& tmp) {
+  const std::string tools = RepoSibling("shared/tools");
+  {
+    std::ofstream want(tmp / "pairs.txt");
+    for (const PairSpec& p : pairs) want << p.a << ' ' << p.b << '\n';
+    std::ofstream py(tmp / "peer_coarse.py");
+    py << "import sys, os, csv\n"
+          "sys.path.insert(0, sys.argv[1])\n"
+          "import open3d_baseline as b\n"
+          "import numpy as np, open3d as o3d\n"
+          "o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)\n"
+          "data, want_file, out = sys.argv[2], sys.argv[3], sys.argv[4]\n"
+          "want = [tuple(l.split()) for l in open(want_file) if l.strip()]\n"
+          "cfg = dict(b.DATASETS['7scenes-redkitchen'], root=data)\n"
+          "pairs = {(p['a'], p['b']): p for p in b.read_pairs(os.path.join(data, 'suggested_pairs.txt'))}\n"
+          "intr = o3d.camera.PinholeCameraIntrinsic(640, 480, cfg['fx'], cfg['fy'], cfg['cx'], cfg['cy'])\n"
+          "f = open(out, 'w', newline='')\n"
+          "w = csv.writer(f)\n"
+          "w.writerow(['frame_a', 'frame_b', 'method', 'rot_err_deg', 'trans_err_m', 't_coarse_s'])\n"
+          "for i, key in enumerate(want):\n"
+          "    p = pairs[key]\n"
+          "    ca, da, pa = b.load_frame(cfg, p['a'])\n"
+          "    cb, db, pb = b.load_frame(cfg, p['b'])\n"
+          "    tgt, _ = b.build_cloud(ca, da, intr, cfg['depth_trunc'])\n"
+          "    src, _ = b.build_cloud(cb, db, intr, cfg['depth_trunc'])\n"
+          "    rc, t, _, _ = b.coarse(src, tgt, b.VOXEL, 100000, 0.999)\n"
+          "    re, te = b.errors(p['T'], np.asarray(rc.transformation))[:2]\n"
+          "    w.writerow([p['a'], p['b'], 'ransac', re, te, t])\n"
+          "    f.flush()\n"
+          "    print(f\"[{i + 1}/{len(want)}] {p['bin']} {p['a']} <- {p['b']}  {re:.2f} deg {te * 100:.1f} cm  {t:.2f} s\", flush=True)\n";
+  }
+  const std::string cmd = "/usr/bin/python3 '" + (tmp / "peer_coarse.py").string() + "' '" + tools + "' '" +
+                          data_dir + "' '" + (tmp / "pairs.txt").string() + "' '" +
+                          (tmp / "peer.csv").string() + "'";
+  std::printf("\nrunning the peer (Open3D FPFH + RANSAC, one thread): %s\n", cmd.c_str());
+  std::fflush(stdout);
+  const int rc = std::system(cmd.c_str());
+  if (rc != 0) std::printf("peer failed (exit %d)\n", rc);
+  return ReadPeerCsv((tmp / "peer.csv").string());
 }
 
 bool Within(const Outcome& o, double deg, double m) { return o.ok && o.rot < deg && o.trans < m; }
@@ -246,7 +297,7 @@ std::string Pct(int k, int n) {
 int main(int argc, char** argv) {
   std::string dir = RepoSibling("shared/data/7scenes-redkitchen");
   std::string peer_csv, out_csv;
-  bool run_peer = true;
+  bool run_peer = true, peer_full = false;
   int limit = 0, threads = 0;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -262,9 +313,10 @@ int main(int argc, char** argv) {
     else if (a == "--threads") threads = std::atoi(next().c_str());
     else if (a == "--peer-csv") peer_csv = next();
     else if (a == "--no-peer") run_peer = false;
+    else if (a == "--peer-full") peer_full = true;
     else if (a == "--csv") out_csv = next();
     else {
-      std::cerr << "usage: bench_coarse [--data DIR] [--limit N] [--threads N] [--peer-csv FILE | --no-peer] "
+      std::cerr << "usage: bench_coarse [--data DIR] [--limit N] [--threads N] [--peer-full | --peer-csv FILE | --no-peer] "
                    "[--csv OUT]\n";
       return 2;
     }
@@ -301,6 +353,10 @@ int main(int argc, char** argv) {
     std::map<std::string, Outcome> peer;
     if (!peer_csv.empty()) {
       peer = ReadPeerCsv(peer_csv);
+    } else if (run_peer && !peer_full) {
+      const fs::path tmp = fs::temp_directory_path() / ("bench_coarse_peer_" + std::to_string(::getpid()));
+      fs::create_directories(tmp);
+      peer = RunPeerCoarse(dir, pairs, tmp);
     } else if (run_peer) {
       const fs::path tmp = fs::temp_directory_path() / ("bench_coarse_peer_" + std::to_string(::getpid()));
       fs::create_directories(tmp);
