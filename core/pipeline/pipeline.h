@@ -37,6 +37,11 @@ struct PipelineOptions {
   // overlap_distance_m of a target point must reach min_overlap, else the pair fails.
   double overlap_distance_m = 0.05;
   double min_overlap = 0.05;
+  // Free-space check after registration: of the source's sample points in directions the target
+  // scanner measured, at most this fraction may lie in front of the target's surfaces (by more than
+  // free_space_tolerance_m + 5% of the range), i.e. where the target scanner saw through.
+  double max_free_space_conflict = 0.05;
+  double free_space_tolerance_m = 0.1;
   int threads = 0;  // 0 = all cores
   void Check() const;
 };
@@ -72,6 +77,9 @@ struct PairResult {
   // Fraction of the source's sample points within overlap_distance_m of the target under the final
   // transform (under the coarse one for stage coarse); -1 when not measured.
   double overlap = -1;
+  // Fraction of the source's sample points that lie in the target scanner's free space under the
+  // result (see PipelineOptions::max_free_space_conflict); -1 when not measured.
+  double free_space_conflict = -1;
   // Point-to-plane distances (metres) of source plane inliers to their paired target planes, in the
   // overlap, before and after the fine step (a sample; for the report, not written to JSON).
   std::vector<float> distances_before, distances_after;

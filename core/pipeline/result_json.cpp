@@ -84,6 +84,7 @@ json PairJson(const PairResult& p) {
   if (p.coarse_evaluation) j["coarse_evaluation"] = PoseErrorJson(*p.coarse_evaluation);
   if (!p.notes.empty()) j["notes"] = p.notes;
   if (p.overlap >= 0) j["overlap"] = p.overlap;
+  if (p.free_space_conflict >= 0) j["free_space_conflict"] = p.free_space_conflict;
   if (p.flagged) j["flagged"] = true;
   j["seconds"] = p.seconds;
   return j;
@@ -234,6 +235,8 @@ PairResult ReadPair(const Reader& rd, const json& j, const std::string& where) {
   if (j.contains("coarse_evaluation")) p.coarse_evaluation = rd.Error(j["coarse_evaluation"], where + ".coarse_evaluation");
   if (j.contains("notes")) p.notes = rd.Strings(j["notes"], where + ".notes");
   if (j.contains("overlap")) p.overlap = rd.Num(j["overlap"], where + ".overlap");
+  if (j.contains("free_space_conflict"))
+    p.free_space_conflict = rd.Num(j["free_space_conflict"], where + ".free_space_conflict");
   if (j.contains("flagged")) p.flagged = rd.Bool(j["flagged"], where + ".flagged");
   if (j.contains("seconds")) p.seconds = rd.Num(j["seconds"], where + ".seconds");
   return p;

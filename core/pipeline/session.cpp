@@ -143,6 +143,44 @@ class OverlapGrid {
   std::unordered_map<uint64_t, std::vector<Eigen::Vector3f>> cells_;
 };
 
+// The target scanner's view as a spherical range image: per direction bin, the nearest range it
+// measured. A source point that, once moved into the target frame, lies clearly in front of that
+// range stands where the target scanner saw through: the alignment puts something in free space.
+class RangeImage {
+ public:
+  RangeImage(const Cloud& cloud, const Vec3& origin) : origin_(origin), range_(kAz * kEl, kNone) {
+    for (const auto& p : cloud.positions) {
+      const int b = Bin(p.cast<double>() - origin_);
+      if (b < 0) continue;
+      const float r = static_cast<float>((p.cast<double>() - origin_).norm());
+      range_[b] = std::min(range_[b], r);
+    }
+  }
+  // -1: no target measurement in that direction; 0: consistent; 1: in the target's free space.
+  int Test(const Vec3& p, double abs_tol, double rel_tol) const {
+    const Vec3 d = p - origin_;
+    const int b = Bin(d);
+    if (b < 0 || range_[b] == kNone) return -1;
+    const double r = d.norm();
+    return r < range_[b] - (abs_tol + rel_tol * range_[b]) ? 1 : 0;
+  }
+
+ private:
+  static constexpr int kAz = 720, kEl = 360;
+  static constexpr float kNone = std::numeric_limits<float>::infinity();
+  static int Bin(const Vec3& d) {
+    const double r = d.norm();
+    if (!(r > 1e-6)) return -1;
+    const double az = std::atan2(d.y(), d.x());             // [-pi, pi]
+    const double el = std::asin(std::clamp(d.z() / r, -1.0, 1.0));  // [-pi/2, pi/2]
+    const int a = std::clamp(static_cast<int>((az + M_PI) / (2 * M_PI) * kAz), 0, kAz - 1);
+    const int e = std::clamp(static_cast<int>((el + M_PI / 2) / M_PI * kEl), 0, kEl - 1);
+    return e * kAz + a;
+  }
+  Vec3 origin_;
+  std::vector<float> range_;
+};
+
 // Up to `n` source points spread evenly over the cloud (a stride, so deterministic).
 std::vector<size_t> Sample(size_t size, size_t n) {
   std::vector<size_t> out;
@@ -166,6 +204,18 @@ struct Session::Impl {
   std::vector<std::unique_ptr<std::mutex>> locks;
   std::mutex grid_lock;
   std::map<std::pair<int, double>, std::shared_ptr<const OverlapGrid>> grids;
+  std::map<int, std::shared_ptr<const RangeImage>> views;
+
+  std::shared_ptr<const RangeImage> View(int index) {
+    {
+      std::lock_guard<std::mutex> lock(grid_lock);
+      auto it = views.find(index);
+      if (it != views.end()) return it->second;
+    }
+    auto v = std::make_shared<const RangeImage>(project.stations[index].cloud, data[index].origin);
+    std::lock_guard<std::mutex> lock(grid_lock);
+    return views.emplace(index, v).first->second;
+  }
 
   std::shared_ptr<const OverlapGrid> Grid(int index, double radius) {
     {
@@ -188,6 +238,9 @@ void PipelineOptions::Check() const {
   pose_graph.Check();
   if (!(overlap_distance_m > 0)) throw InputError("pipeline: overlap_distance_m must be > 0");
   if (!(min_overlap >= 0 && min_overlap <= 1)) throw InputError("pipeline: min_overlap must be in [0, 1]");
+  if (!(max_free_space_conflict >= 0 && max_free_space_conflict <= 1))
+    throw InputError("pipeline: max_free_space_conflict must be in [0, 1]");
+  if (!(free_space_tolerance_m >= 0)) throw InputError("pipeline: free_space_tolerance_m must be >= 0");
   if (threads < 0) throw InputError("pipeline: threads must be >= 0 (0 = all cores)");
 }
 
@@ -355,6 +408,24 @@ PairResult Session::RegisterPair(const std::string& target, const std::string& s
   for (size_t i : sample)
     if (std::isfinite(grid->Nearest(R * S.cloud.positions[i].cast<double>() + t))) ++close;
   r.overlap = sample.empty() ? 0.0 : static_cast<double>(close) / sample.size();
+  // Free-space check: how much of the source would stand where the target scanner saw through.
+  {
+    const auto view = impl_->View(ti);
+    size_t seen = 0, conflict = 0;
+    for (size_t i : sample) {
+      const int v = view->Test(R * S.cloud.positions[i].cast<double>() + t, options.free_space_tolerance_m, 0.05);
+      if (v < 0) continue;
+      ++seen;
+      conflict += v;
+    }
+    r.free_space_conflict = seen ? static_cast<double>(conflict) / seen : 0.0;
+  }
+  if (r.free_space_conflict > options.max_free_space_conflict) {
+    return fail("no overlap: under the " + std::string(r.fine ? "fine" : "coarse") + " result " +
+                Fixed(100 * r.free_space_conflict, 1) + "% of " + source + "'s points would stand in space that " +
+                target + "'s scanner saw through (at most " + Fixed(100 * options.max_free_space_conflict, 1) +
+                "% allowed): the stations do not see the same scene, or the alignment is wrong");
+  }
   if (r.overlap < options.min_overlap) {
     return fail("no overlap: under the " + std::string(r.fine ? "fine" : "coarse") + " result only " +
                 Fixed(100 * r.overlap, 1) + "% of " + source + " lies within " + Fixed(options.overlap_distance_m, 3) +

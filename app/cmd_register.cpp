@@ -1,0 +1,189 @@
+// stationreg register: headless registration of all pairs of a project (formats.md).
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <mutex>
+#include <set>
+#include <sstream>
+
+#include "app/command.h"
+#include "core/common/error.h"
+#include "core/io/project_io.h"
+#include "core/pipeline/export.h"
+#include "core/pipeline/pipeline.h"
+#include "core/pipeline/report.h"
+
+namespace stationreg::app {
+namespace {
+
+const char* kUsage =
+    "register PROJECT [--json FILE] [--matches-csv FILE] [--stage coarse|fine|all] "
+    "[--coarse auto|photos|planes] [--out MERGED] [--voxel M] [--report FILE] [--threads N] [--quiet]";
+
+// Progress on stderr: a bar redrawn in place on a terminal, plain lines (one per step) otherwise.
+class ProgressPrinter {
+ public:
+  explicit ProgressPrinter(bool quiet) : quiet_(quiet), tty_(::isatty(2) == 1) {}
+  void operator()(double fraction, const std::string& stage) {
+    if (quiet_) return;
+    std::lock_guard<std::mutex> lock(mutex_);
+    const int pct = static_cast<int>(std::floor(100 * std::clamp(fraction, 0.0, 1.0)));
+    if (tty_) {
+      const auto now = std::chrono::steady_clock::now();
+      if (pct == last_pct_ && stage == last_stage_) return;
+      if (now - last_draw_ < std::chrono::milliseconds(80) && pct < 100 && stage == last_stage_) return;
+      last_draw_ = now;
+      constexpr int kWidth = 30;
+      const int filled = pct * kWidth / 100;
+      std::string label = stage.size() > 45 ? stage.substr(0, 44) + "~" : stage;
+      std::fprintf(stderr, "\r[%s%s] %3d%% %-45s", std::string(filled, '#').c_str(),
+                   std::string(kWidth - filled, '.').c_str(), pct, label.c_str());
+      std::fflush(stderr);
+      drawn_ = true;
+    } else {
+      // One line per named step: the fractions within a step are not repeated.
+      if (!seen_.insert(stage).second) return;
+      std::fprintf(stderr, "[%3d%%] %s\n", pct, stage.c_str());
+    }
+    last_pct_ = pct;
+    last_stage_ = stage;
+  }
+  void Finish() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (tty_ && drawn_ && !quiet_) std::fprintf(stderr, "\n");
+    drawn_ = false;
+  }
+
+ private:
+  bool quiet_, tty_;
+  bool drawn_ = false;
+  std::mutex mutex_;
+  int last_pct_ = -1;
+  std::string last_stage_;
+  std::set<std::string> seen_;
+  std::chrono::steady_clock::time_point last_draw_{};
+};
+
+std::string Fixed(double v, int prec) {
+  std::ostringstream os;
+  os.setf(std::ios::fixed);
+  os.precision(prec);
+  os << v;
+  return os.str();
+}
+
+int Run(const std::vector<std::string>& a) {
+  Args args(a, {"quiet"},
+            {"json", "matches-csv", "stage", "coarse", "out", "report", "threads", "voxel"});
+  args.ExpectPositional(1, 1, kUsage);
+  const bool quiet = args.Flag("quiet");
+  PipelineOptions options;
+  const std::string stage = args.Get("stage", "all");
+  if (stage == "coarse") options.stage = Stage::kCoarse;
+  else if (stage == "fine") options.stage = Stage::kFine;
+  else if (stage == "all") options.stage = Stage::kAll;
+  else throw InputError("--stage: expected coarse, fine or all, got '" + stage + "'");
+  const std::string coarse = args.Get("coarse", "auto");
+  if (coarse == "auto") options.coarse_mode = CoarseMode::kAuto;
+  else if (coarse == "photos") options.coarse_mode = CoarseMode::kPhotos;
+  else if (coarse == "planes") options.coarse_mode = CoarseMode::kPlanes;
+  else throw InputError("--coarse: expected auto, photos or planes, got '" + coarse + "'");
+  const long threads = args.GetInt("threads", 0);
+  if (threads < 0) throw InputError("--threads: expected a number >= 0 (0 = all cores)");
+  options.threads = static_cast<int>(threads);
+  options.Check();
+  ExportOptions export_options;
+  export_options.voxel_m = args.GetDouble("voxel", 0.0);
+  if (args.Has("voxel") && !args.Has("out")) throw InputError("--voxel applies to --out, which is not given");
+  export_options.texture = options.texture;
+  export_options.Check();
+  if (args.Has("out")) MergedFormatFor(args.Get("out"));  // a bad extension fails before the work
+
+  const std::string project_path = args.positional()[0];
+  Project project = LoadProject(project_path);
+  const std::vector<std::string> problems = ValidateProject(project);
+  if (!problems.empty()) {
+    std::string msg = project_path + ":";
+    for (const auto& p : problems) msg += "\n  " + p;
+    throw InputError(msg);
+  }
+
+  ProgressPrinter printer(quiet);
+  JobControl job([&](double f, const std::string& s) { printer(f, s); });
+  Session session(std::move(project));
+  const ProjectResult result = session.RegisterProject(options, &job);
+  printer.Finish();
+
+  if (args.Has("json")) WriteResultJson(args.Get("json"), result);
+  if (args.Has("matches-csv")) WriteMatchesCsv(args.Get("matches-csv"), result);
+  if (args.Has("report")) WriteReport(args.Get("report"), session, result, options);
+  if (args.Has("out")) {
+    const Project& p = session.project();
+    std::vector<ExportStation> stations;
+    for (size_t i = 0; i < p.stations.size(); ++i) {
+      auto it = result.stations.find(p.stations[i].id);
+      if (it == result.stations.end() || !it->second.world_from_station || it->second.status == "unregistered") continue;
+      ExportStation e;
+      e.index = static_cast<int>(i);
+      e.id = p.stations[i].id;
+      e.world_from_station = *it->second.world_from_station;
+      e.origin = session.Data(static_cast<int>(i)).origin;
+      stations.push_back(e);
+    }
+    if (stations.empty()) {
+      std::cerr << "stationreg register: no station registered; " << args.Get("out") << " not written\n";
+    } else {
+      // Stations are already loaded and coloured in the session: hand each over in turn.
+      StationCloudLoader loader = [&](int index, bool) { return p.stations[index].cloud; };
+      JobControl export_job([&](double f, const std::string& s) { printer(f, s); });
+      const ExportStats st = ExportStations(stations, loader, args.Get("out"), export_options, &export_job);
+      printer.Finish();
+      if (!quiet) {
+        std::cerr << "merged cloud: " << args.Get("out") << " (" << st.points_written << " points from "
+                  << stations.size() << " stations)\n";
+      }
+    }
+  }
+
+  if (!quiet) {
+    for (const PairResult& pr : result.pairs) {
+      std::cout << pr.target << " <- " << pr.source << ": " << (pr.ok ? "ok" : "FAILED");
+      if (pr.ok) {
+        std::cout << " (" << pr.coarse_method;
+        if (pr.fine) std::cout << " + planes, rmse " << Fixed(pr.fine->rmse_m * 1000, 1) << " mm";
+        std::cout << ")";
+        if (pr.evaluation) {
+          std::cout << "; vs ground truth " << Fixed(pr.evaluation->rotation_error_deg, 3) << " deg, "
+                    << Fixed(pr.evaluation->translation_error_m * 1000, 1) << " mm";
+        }
+      } else {
+        std::cout << ": " << pr.reason;
+      }
+      std::cout << "\n";
+      for (const std::string& n : pr.notes) std::cout << "    note: " << n << "\n";
+    }
+    for (const LoopResult& l : result.loops) {
+      std::cout << "loop";
+      for (const auto& s : l.stations) std::cout << " " << s;
+      std::cout << ": closure " << Fixed(l.rotation_error_before_deg, 3) << " deg / "
+                << Fixed(l.translation_error_before_m * 1000, 1) << " mm before, largest pair residual "
+                << Fixed(l.rotation_error_after_deg, 3) << " deg / " << Fixed(l.translation_error_after_m * 1000, 1)
+                << " mm after" << (l.consistent ? "" : " (INCONSISTENT)") << "\n";
+    }
+    for (const auto& [id, s] : result.stations) {
+      if (s.status == "unregistered") std::cout << id << ": unregistered: " << s.reason << "\n";
+    }
+  }
+  return result.AllOk() ? kExitOk : kExitPairFailed;
+}
+
+CommandRegistrar reg({"register", kUsage,
+                      "register all pairs of a project (coarse by photos or planes, fine by planes), "
+                      "adjust loops, write the result JSON, matches, merged cloud and report",
+                      &Run});
+
+}  // namespace
+}  // namespace stationreg::app

@@ -1,0 +1,124 @@
+// End to end: `stationreg simulate` writes a small site, `stationreg register` registers it, and
+// `stationreg export` merges it; a project whose stations see different scenes must fail (exit 3).
+#include <gtest/gtest.h>
+
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "tests/test_support.h"
+
+namespace stationreg {
+namespace {
+
+using nlohmann::json;
+
+std::string Slurp(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+class CliRegister : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = test::ScratchDir("cli_register");
+    std::string out;
+    // Small enough to be quick, large enough for planes on every wall.
+    const std::string common = " --points-per-station 400000 --photos 4 --width 640 --height 480 --quiet";
+    ASSERT_EQ(test::RunStationreg("simulate --out " + dir_ + "/a --stations 2 --seed 2" + common, &out), 0) << out;
+    ASSERT_EQ(test::RunStationreg("simulate --out " + dir_ + "/b --stations 1 --seed 5" + common, &out), 0) << out;
+    // S1 of site a with the station of site b as S2: the two never saw the same scene.
+    json a = json::parse(Slurp(dir_ + "/a/site.stationreg.json"));
+    json b = json::parse(Slurp(dir_ + "/b/site.stationreg.json"));
+    json other = b["stations"][0];
+    other["id"] = "S2";
+    other["cloud"]["raw"] = dir_ + "/b/" + other["cloud"]["raw"].get<std::string>();
+    for (auto& im : other["images"]) im["path"] = dir_ + "/b/" + im["path"].get<std::string>();
+    a["stations"][1] = other;
+    std::ofstream(dir_ + "/a/mixed.stationreg.json") << a.dump(1);
+  }
+  static std::string dir_;
+};
+std::string CliRegister::dir_;
+
+TEST_F(CliRegister, SimulatedSiteRegistersWithSmallErrorsAndExitZero) {
+  const std::string d = dir_ + "/a";
+  std::string out;
+  const int rc = test::RunStationreg("register " + d + "/site.stationreg.json --json " + d + "/r.json --matches-csv " +
+                                         d + "/m.csv --report " + d + "/report.html --out " + d + "/merged.ply",
+                                     &out);
+  ASSERT_EQ(rc, 0) << out;
+  const json r = json::parse(Slurp(d + "/r.json"));
+  EXPECT_EQ(r["format"], "stationreg-result");
+  ASSERT_EQ(r["pairs"].size(), 1u);
+  const json& p = r["pairs"][0];
+  EXPECT_EQ(p["status"], "ok") << p.dump();
+  EXPECT_EQ(p["target_from_source"].size(), 16u);
+  ASSERT_TRUE(p.contains("evaluation"));
+  EXPECT_LT(p["evaluation"]["rotation_error_deg"].get<double>(), 0.5);
+  EXPECT_LT(p["evaluation"]["translation_error_m"].get<double>(), 0.05);
+  EXPECT_EQ(r["stations"]["S1"]["status"], "reference");
+  EXPECT_EQ(r["stations"]["S2"]["status"], "registered");
+  EXPECT_EQ(Slurp(d + "/m.csv").rfind("target_image,target_x,target_y,source_image,source_x,source_y,inlier", 0), 0u);
+  const std::string html = Slurp(d + "/report.html");
+  EXPECT_NE(html.find("<svg"), std::string::npos);
+  EXPECT_EQ(html.find("http://"), html.find("http://www.w3.org/2000/svg"));  // no network resources
+  EXPECT_NE(html.find("Pair S1"), std::string::npos);
+  EXPECT_TRUE(std::filesystem::exists(d + "/report.csv"));
+  const std::string ply = Slurp(d + "/merged.ply");
+  EXPECT_NE(ply.find("property uchar station"), std::string::npos);
+  EXPECT_TRUE(std::filesystem::exists(d + "/merged.S2.txt"));
+
+  // The export command reads the result back and writes LAS.
+  ASSERT_EQ(test::RunStationreg("export " + d + "/site.stationreg.json " + d + "/r.json --out " + d + "/m.las --quiet", &out),
+            0)
+      << out;
+  const std::string las = Slurp(d + "/m.las");
+  ASSERT_GT(las.size(), 375u);
+  EXPECT_EQ(las.substr(0, 4), "LASF");
+  uint64_t count = 0;
+  std::memcpy(&count, las.data() + 247, 8);
+  EXPECT_EQ(las.size(), 375 + count * 36);
+}
+
+TEST_F(CliRegister, StationsOfDifferentScenesFailWithExitThreeNeverOk) {
+  const std::string d = dir_ + "/a";
+  std::string out;
+  const int rc = test::RunStationreg("register " + d + "/mixed.stationreg.json --json " + d + "/mixed.json --quiet", &out);
+  EXPECT_EQ(rc, 3) << out;
+  const json r = json::parse(Slurp(d + "/mixed.json"));
+  ASSERT_EQ(r["pairs"].size(), 1u);
+  const json& p = r["pairs"][0];
+  EXPECT_EQ(p["status"], "failed");
+  EXPECT_FALSE(p["reason"].get<std::string>().empty());
+  EXPECT_FALSE(p.contains("target_from_source"));
+  EXPECT_EQ(r["stations"]["S2"]["status"], "unregistered");
+  EXPECT_FALSE(r["stations"]["S2"].contains("world_from_station"));
+}
+
+TEST_F(CliRegister, StageFineWithoutStartingPosesSaysWhatIsMissing) {
+  const std::string d = dir_ + "/a";
+  std::string out;
+  const int rc = test::RunStationreg("register " + d + "/site.stationreg.json --stage fine --json " + d + "/fine.json --quiet", &out);
+  EXPECT_EQ(rc, 3) << out;
+  const json r = json::parse(Slurp(d + "/fine.json"));
+  EXPECT_EQ(r["pairs"][0]["status"], "failed");
+  EXPECT_NE(r["pairs"][0]["reason"].get<std::string>().find("world_from_station"), std::string::npos);
+}
+
+TEST(CliRegisterInput, BadInputExitsTwoNamingTheProblem) {
+  std::string out;
+  EXPECT_EQ(test::RunStationreg("register /nonexistent/p.stationreg.json", &out), 2);
+  EXPECT_NE(out.find("/nonexistent/p.stationreg.json"), std::string::npos);
+  EXPECT_EQ(test::RunStationreg("register x.json --stage sideways", &out), 2);
+  EXPECT_NE(out.find("--stage"), std::string::npos);
+  EXPECT_EQ(test::RunStationreg("export a.json b.json", &out), 2);
+  EXPECT_EQ(test::RunStationreg("export a.json b.json --out x.obj", &out), 2);
+}
+
+}  // namespace
+}  // namespace stationreg
