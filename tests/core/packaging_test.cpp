@@ -320,6 +320,7 @@ TEST(Package, DebDeclaresLinkedLibrariesInstallsAndRunsFromScratchRoot) {
   const std::string reference = BuildTreeRegistration(scratch);
   ASSERT_FALSE(reference.empty()) << "the build's own registration of its sample wrote no result";
   CheckInstalledTree(root / "usr", workdir, /*run_registration=*/true, reference);
+  if (!::testing::Test::HasFailure()) fs::remove_all(scratch);  // kept for a look when something failed
 }
 
 TEST(Package, TarballRunsFromAnyFolderItIsUnpackedAndMovedTo) {
@@ -339,6 +340,7 @@ TEST(Package, TarballRunsFromAnyFolderItIsUnpackedAndMovedTo) {
   const fs::path workdir = scratch / "elsewhere";
   fs::create_directories(workdir);
   CheckInstalledTree(moved, workdir, /*run_registration=*/true);
+  if (!::testing::Test::HasFailure()) fs::remove_all(scratch);
 }
 
 }  // namespace
