@@ -474,6 +474,10 @@ Eigen::Vector3d Albedo(const Site& site, const Hit& hit, const Eigen::Vector3d& 
       c = obj.colour * (0.85 + 0.3 * ToUnit(hp) * Resolved(2.0, fw));
       c *= 1.0 + 0.15 * Fbm(hp, u, v, 0.6, 6, fw);
       c = Mix(c, Vec3(0.05, 0.05, 0.05), PulseCoverage(u, panel, 0.012, fw));
+      // A stencilled panel number near the bottom of every panel.
+      const double pu = u - std::floor(u / panel) * panel - 0.41, pv = above_ground - 0.35;
+      if (pu >= 0 && pu < 0.4 && pv >= 0 && pv < 0.16)
+        c = Mix(c, Vec3(0.85, 0.85, 0.8), 0.9 * TextCoverage(hp, pu, 0.16 - pv, 0.4, 0.16, 1, fw, true));
       c *= 0.7 + 0.3 * SmoothStep(0.0, 0.6, above_ground);
       break;
     }
@@ -484,6 +488,22 @@ Eigen::Vector3d Albedo(const Site& site, const Hit& hit, const Eigen::Vector3d& 
   }
   ApplyDecals(obj, hit.face, u, v, depth, fw, &c);
   return c.cwiseMax(0.0).cwiseMin(1.0);
+}
+
+bool IsGlass(const Site& site, const Hit& hit, const Eigen::Vector3d& p) {
+  if (hit.box < 0) return false;
+  const Box& box = site.boxes[hit.box];
+  if (box.material != Material::kOpening) return false;
+  const SiteObject& obj = site.objects[box.object];
+  const Eigen::Vector3d l = obj.ToLocal(p);
+  const int axis = hit.face / 2;
+  if (axis == 2) return false;
+  const double u = axis == 0 ? l.y() : l.x(), v = l.z();
+  for (const Opening& o : obj.openings) {
+    if (o.face != hit.face || o.kind != Opening::Kind::kWindow) continue;
+    if (u > o.u0 + 0.06 && u < o.u1 - 0.06 && v > o.v0 + 0.06 && v < o.v1 - 0.06) return true;
+  }
+  return false;
 }
 
 Eigen::Vector3d Radiance(const Site& site, const Hit& hit, const Eigen::Vector3d& p, double fw, bool shadows) {

@@ -21,6 +21,10 @@ Eigen::Vector3d Radiance(const Site& site, const Hit& hit, const Eigen::Vector3d
 // Radiance of the sky in direction `dir` (unit, world frame).
 Eigen::Vector3d SkyRadiance(const Site& site, const Eigen::Vector3d& dir);
 
+// Whether the hit is on window glass (inside a window opening, off its frame). Laser pulses mostly
+// pass through glass into the dark interior and return nothing.
+bool IsGlass(const Site& site, const Hit& hit, const Eigen::Vector3d& p);
+
 // The laser's remission (0..1) for a reflectance, at incidence cosine `cos_incidence`.
 double Remission(const Eigen::Vector3d& albedo, double cos_incidence);
 

@@ -262,6 +262,8 @@ void Simulator::Scan(int index, SimStation* st, JobControl* job) const {
         Hit hit;
         if (!site.Intersect(ray, 0.0, max_r, &hit) || hit.t < min_r) continue;
         const uint64_t hp = Hash(hs, uint64_t(j), uint64_t(k), uint64_t(i));
+        const Eigen::Vector3d pw = ray.origin + hit.t * ray.dir;
+        if (IsGlass(site, hit, pw) && ToUnit(Hash(hp, 9)) < 0.6) continue;  // lost through the glass
         double r = hit.t;
         bool mixed = false;
         if (half_div > 0) {
@@ -282,7 +284,6 @@ void Simulator::Scan(int index, SimStation* st, JobControl* job) const {
         }
         const double noisy = r + options_.range_noise_m * ToGaussian(Hash(hp, 5), Hash(hp, 6));
         if (noisy < min_r || noisy > max_r) continue;
-        const Eigen::Vector3d pw = ray.origin + hit.t * ray.dir;
         const Eigen::Vector3d albedo = Albedo(site, hit, pw, 0.0);
         double remission = Remission(albedo, hit.normal.dot(ray.dir)) * (mixed ? 0.7 : 1.0);
         const int intensity =

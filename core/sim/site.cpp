@@ -552,6 +552,21 @@ SiteLayout BuildSite(uint64_t seed, int station_count) {
       site.objects[h].decals.push_back(dc);
       u += w;
     }
+    // Stickers and tags scattered over the hoarding, some across the posters' edges.
+    for (int k = 0; k < 14; ++k) {
+      Decal dc;
+      dc.kind = rng.Chance(0.5) ? Decal::Kind::kGraffiti : Decal::Kind::kWarningSign;
+      const double w = dc.kind == Decal::Kind::kGraffiti ? rng.Uniform(0.6, 1.6) : rng.Uniform(0.25, 0.45);
+      dc.face = face;
+      dc.depth = depth;
+      dc.u0 = rng.Uniform(0.2, length - w - 0.2);
+      dc.u1 = dc.u0 + w;
+      dc.v0 = rng.Uniform(0.3, 1.6);
+      dc.v1 = dc.v0 + (dc.kind == Decal::Kind::kGraffiti ? w * rng.Uniform(0.4, 0.8) : w);
+      dc.seed = rng.Next();
+      dc.colour = PaintColour(rng);
+      site.objects[h].decals.push_back(dc);
+    }
   }
 
   // --- Containers and a site cabin.
