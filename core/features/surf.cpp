@@ -21,6 +21,9 @@
 #include <numeric>
 #include <opencv2/imgproc.hpp>
 #include <string>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include "core/common/error.h"
 #include "core/features/parallel_for.h"
@@ -361,28 +364,68 @@ inline void HaarSubpixel(const Integral& in, float x, float y, float h, float* d
     fy[k] = vs[k] - iy[k];
   }
   const uint32_t origin = in.at(iy[0], ix[0]);
-  float v[3][3];
-  for (int r = 0; r < 3; ++r) {
-    const uint32_t* a = in.row(iy[r]);
-    const uint32_t* b = a + in.stride;
-    for (int c = 0; c < 3; ++c) {
-      const float a0 = static_cast<float>(static_cast<int32_t>(a[ix[c]] - origin));
-      const float a1 = static_cast<float>(static_cast<int32_t>(a[ix[c] + 1] - origin));
-      const float b0 = static_cast<float>(static_cast<int32_t>(b[ix[c]] - origin));
-      const float b1 = static_cast<float>(static_cast<int32_t>(b[ix[c] + 1] - origin));
-      const float top = a0 + fx[c] * (a1 - a0), bottom = b0 + fx[c] * (b1 - b0);
-      v[r][c] = top + fy[r] * (bottom - top);
-    }
+  // Corner (r, c) of the 3 x 3 grid; the centre corner cancels out of both responses:
+  // dx = (v22 - v02) - 2 (v21 - v01) + (v20 - v00), dy = (v22 - v20) - 2 (v12 - v10) + (v02 - v00).
+  static constexpr int kCorners[8][2] = {{0, 0}, {0, 1}, {0, 2}, {1, 0}, {1, 2}, {2, 0}, {2, 1}, {2, 2}};
+  static constexpr float kDx[8] = {-1, 2, -1, 0, 0, 1, -2, 1};
+  static constexpr float kDy[8] = {-1, 0, 1, 2, -2, -1, 0, 1};
+#if defined(__SSE2__)
+  // Each corner's 2 x 2 integral values, taken relative to one corner so that they stay small and
+  // exact in float, dotted with its bilinear weights; four lanes at once.
+  const __m128i base = _mm_set1_epi32(static_cast<int>(origin));
+  __m128 acc_x = _mm_setzero_ps(), acc_y = _mm_setzero_ps();
+  for (int k = 0; k < 8; ++k) {
+    const int r = kCorners[k][0], c = kCorners[k][1];
+    const uint32_t* a = in.row(iy[r]) + ix[c];
+    const __m128i top = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(a));
+    const __m128i bottom = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(a + in.stride));
+    const __m128 vals = _mm_cvtepi32_ps(_mm_sub_epi32(_mm_unpacklo_epi64(top, bottom), base));
+    const float gx = fx[c], gy = fy[r];
+    const __m128 w = _mm_set_ps(gx * gy, (1.0f - gx) * gy, gx * (1.0f - gy), (1.0f - gx) * (1.0f - gy));
+    const __m128 p = _mm_mul_ps(vals, w);
+    acc_x = _mm_add_ps(acc_x, _mm_mul_ps(p, _mm_set1_ps(kDx[k])));
+    acc_y = _mm_add_ps(acc_y, _mm_mul_ps(p, _mm_set1_ps(kDy[k])));
   }
-  const float left = v[2][1] - v[0][1] - v[2][0] + v[0][0];
-  const float right = v[2][2] - v[0][2] - v[2][1] + v[0][1];
-  const float upper = v[1][2] - v[0][2] - v[1][0] + v[0][0];
-  const float lower = v[2][2] - v[1][2] - v[2][0] + v[1][0];
-  *dx = right - left;
-  *dy = lower - upper;
+  alignas(16) float sx[4], sy[4];
+  _mm_store_ps(sx, acc_x);
+  _mm_store_ps(sy, acc_y);
+  *dx = (sx[0] + sx[1]) + (sx[2] + sx[3]);
+  *dy = (sy[0] + sy[1]) + (sy[2] + sy[3]);
+#else
+  float sx = 0.0f, sy = 0.0f;
+  for (int k = 0; k < 8; ++k) {
+    const int r = kCorners[k][0], c = kCorners[k][1];
+    const uint32_t* a = in.row(iy[r]) + ix[c];
+    const uint32_t* b = a + in.stride;
+    const float a0 = static_cast<float>(static_cast<int32_t>(a[0] - origin));
+    const float a1 = static_cast<float>(static_cast<int32_t>(a[1] - origin));
+    const float b0 = static_cast<float>(static_cast<int32_t>(b[0] - origin));
+    const float b1 = static_cast<float>(static_cast<int32_t>(b[1] - origin));
+    const float v = (a0 + fx[c] * (a1 - a0)) * (1.0f - fy[r]) + (b0 + fx[c] * (b1 - b0)) * fy[r];
+    sx += kDx[k] * v;
+    sy += kDy[k] * v;
+  }
+  *dx = sx;
+  *dy = sy;
+#endif
 }
 
 constexpr double kPi = 3.14159265358979323846;
+
+// atan2 in radians, (-pi, pi], within 1e-5 rad: a minimax polynomial on [0, 1] and the octant symmetries.
+inline float FastAtan2(float y, float x) {
+  const float ax = std::abs(x), ay = std::abs(y);
+  const float mx = std::max(ax, ay);
+  if (mx == 0.0f) return 0.0f;
+  const float a = std::min(ax, ay) / mx;
+  const float s = a * a;
+  float r = ((((-0.0117212f * s + 0.05265332f) * s - 0.11643287f) * s + 0.19354346f) * s - 0.33262347f) * s * a +
+            0.99997726f * a;
+  if (ay > ax) r = static_cast<float>(kPi / 2) - r;
+  if (x < 0.0f) r = static_cast<float>(kPi) - r;
+  if (y < 0.0f) r = -r;
+  return r;
+}
 
 struct OrientationTable {
   std::vector<std::array<int, 2>> offsets;  // (i, j) with i^2 + j^2 < 36: 109 samples
@@ -423,7 +466,7 @@ float Orientation(const Integral& in, const SurfKeypoint& kp, const OrientationT
     HaarSubpixel(in, kp.x + table.offsets[k][0] * s, kp.y + table.offsets[k][1] * s, 2.0f * s, &dx, &dy);  // size 4 s
     if (dx == 0.0f && dy == 0.0f) continue;
     const float w = table.weights[k];
-    samples[n++] = {static_cast<float>(std::atan2(dy, dx)), dx * w, dy * w};
+    samples[n++] = {FastAtan2(dy, dx), dx * w, dy * w};
   }
   if (n == 0) return 0.0f;
   std::sort(samples.begin(), samples.begin() + n, [](const Sample& a, const Sample& b) {

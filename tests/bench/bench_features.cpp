@@ -15,7 +15,7 @@
 // inv(pose_b) pose_a (the check of ../shared/tools/eval_matches.py --color-intrinsics 525 525 320 240).
 // Prints per bin the median matches, correct matches and precision; then detection + description time
 // per 640x480 photo and per 2560x1920 upscaled photo, one thread and all threads, with keypoint counts
-// and the SURF / SIFT time ratio; then exact against approximate (FLANN) matching of SURF descriptors.
+// and the SURF / SIFT time ratio (SURF at the hessian threshold that gives about SIFT's keypoint count); then exact against approximate (FLANN) matching of SURF descriptors.
 #include <opencv2/core.hpp>
 #include <opencv2/features2d.hpp>
 #include <opencv2/flann.hpp>
@@ -326,10 +326,31 @@ int main(int argc, char** argv) {
               "2560 1 thr", "2560 all thr", "keypoints");
   std::vector<double> t_small_1(detectors.size()), t_big_1(detectors.size()), t_small_n(detectors.size()),
       t_big_n(detectors.size());
+  // SURF is timed at the hessian threshold that gives about SIFT's keypoint count on the same photo.
+  const double match_hessian = hessian;
+  auto calibrate = [&](const cv::Mat& img) {
+    const double target = static_cast<double>(detectors[1].run(img, 0).points.size());
+    double lo = std::log(1.0), hi = std::log(20000.0);
+    for (int it = 0; it < 14; ++it) {
+      hessian = std::exp(0.5 * (lo + hi));
+      stationreg::SurfOptions opt;
+      opt.hessian_threshold = hessian;
+      opt.intervals = intervals;
+      opt.octaves = octaves;
+      opt.upright = true;  // the count does not depend on the descriptor
+      const double n = static_cast<double>(stationreg::DetectAndDescribeSurf(img, opt).keypoints.size());
+      (n > target ? lo : hi) = std::log(hessian);
+    }
+    return std::exp(0.5 * (lo + hi));
+  };
+  const double hessian_small = calibrate(small[0]), hessian_big = calibrate(big);
+  std::printf("SURF timed at hessian %.0f (640x480) and %.0f (2560x1920): about SIFT's keypoint count\n",
+              hessian_small, hessian_big);
   for (size_t d = 0; d < detectors.size(); ++d) {
     double kp_small = 0;
     size_t kp_big = 0;
     std::vector<double> s1, sn;
+    hessian = hessian_small;
     for (const auto& img : small) {
       cv::setNumThreads(1);
       s1.push_back(MedianTime(repeats, [&] { kp_small += detectors[d].run(img, 1).points.size(); }));
@@ -339,6 +360,7 @@ int main(int argc, char** argv) {
     kp_small /= repeats * small.size();
     t_small_1[d] = Median(s1);
     t_small_n[d] = Median(sn);
+    hessian = hessian_big;
     cv::setNumThreads(1);
     t_big_1[d] = MedianTime(repeats, [&] { kp_big = detectors[d].run(big, 1).points.size(); });
     cv::setNumThreads(default_threads);
@@ -351,6 +373,7 @@ int main(int argc, char** argv) {
   std::printf("SURF/SIFT time, all threads: 640x480 %.2fx, 2560x1920 %.2fx\n\n", t_small_n[0] / t_small_n[1],
               t_big_n[0] / t_big_n[1]);
 
+  hessian = match_hessian;
   // Exact brute force against FLANN (4 kd-trees, 32 checks) on the SURF descriptors of the first pair.
   {
     const Features& fa = surf_cache.at(pairs[0].a);
