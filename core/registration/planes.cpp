@@ -83,20 +83,24 @@ Working Subsample(const Cloud& cloud, double voxel, int threads) {
   });
   planes_detail::RadixSortPairs(&kv);
   w.voxel_of_point.assign(n, kNoVoxel);
-  for (size_t r = 0; r < n;) {
-    size_t e = r;
-    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-    while (e < n && kv[e].first == kv[r].first) {
-      sum += cloud.positions[kv[e].second].cast<double>();
-      ++e;
+  std::vector<size_t> starts;
+  for (size_t r = 0; r < n; ++r)
+    if ((r == 0 || kv[r].first != kv[r - 1].first) && ok[kv[r].second]) starts.push_back(r);
+  size_t finite_end = n;
+  while (finite_end > 0 && !ok[kv[finite_end - 1].second]) --finite_end;
+  starts.push_back(finite_end);
+  const size_t nv = starts.size() - 1;
+  w.pts.resize(nv);
+  ParallelFor(nv, threads, [&](size_t b, size_t e, int) {
+    for (size_t v = b; v < e; ++v) {
+      Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+      for (size_t q = starts[v]; q < starts[v + 1]; ++q) {
+        sum += cloud.positions[kv[q].second].cast<double>();
+        w.voxel_of_point[kv[q].second] = static_cast<uint32_t>(v);
+      }
+      w.pts[v] = (sum / static_cast<double>(starts[v + 1] - starts[v])).cast<float>();
     }
-    if (ok[kv[r].second]) {
-      const uint32_t v = static_cast<uint32_t>(w.pts.size());
-      for (size_t q = r; q < e; ++q) w.voxel_of_point[kv[q].second] = v;
-      w.pts.push_back((sum / static_cast<double>(e - r)).cast<float>());
-    }
-    r = e;
-  }
+  });
   return w;
 }
 
@@ -123,31 +127,38 @@ void EstimateNormals(Working* w, double radius, int threads) {
     double v[10] = {0, 0, 0, 0, 0, 0, 0, 0, 0, 0};  // x y z xx xy xz yy yz zz count
   };
   std::vector<uint64_t> keys;
-  std::vector<CellIndex> cells;
-  std::vector<Moments> mom;
+  std::vector<size_t> starts;
+  for (size_t r = 0; r < n; ++r)
+    if (r == 0 || kv[r].first != kv[r - 1].first) {
+      keys.push_back(kv[r].first);
+      starts.push_back(r);
+    }
+  starts.push_back(n);
+  std::vector<CellIndex> cells(keys.size());
+  std::vector<Moments> mom(keys.size());
   std::vector<uint32_t> cell_of(n);
   // Raw moments about one reference point (double sums keep the covariance exact enough).
   const Eigen::Vector3d ref = w->pts[0].cast<double>();
-  for (size_t r = 0; r < n; ++r) {
-    if (r == 0 || kv[r].first != kv[r - 1].first) {
-      keys.push_back(kv[r].first);
-      cells.push_back(K.Cell(w->pts[kv[r].second]));
-      mom.emplace_back();
+  ParallelFor(keys.size(), threads, [&](size_t b, size_t e, int) {
+    for (size_t k = b; k < e; ++k) {
+      cells[k] = K.Cell(w->pts[kv[starts[k]].second]);
+      double* m = mom[k].v;
+      for (size_t r = starts[k]; r < starts[k + 1]; ++r) {
+        cell_of[kv[r].second] = static_cast<uint32_t>(k);
+        const Eigen::Vector3d d = w->pts[kv[r].second].cast<double>() - ref;
+        m[0] += d.x();
+        m[1] += d.y();
+        m[2] += d.z();
+        m[3] += d.x() * d.x();
+        m[4] += d.x() * d.y();
+        m[5] += d.x() * d.z();
+        m[6] += d.y() * d.y();
+        m[7] += d.y() * d.z();
+        m[8] += d.z() * d.z();
+        m[9] += 1;
+      }
     }
-    cell_of[kv[r].second] = static_cast<uint32_t>(keys.size() - 1);
-    double* m = mom.back().v;
-    const Eigen::Vector3d d = w->pts[kv[r].second].cast<double>() - ref;
-    m[0] += d.x();
-    m[1] += d.y();
-    m[2] += d.z();
-    m[3] += d.x() * d.x();
-    m[4] += d.x() * d.y();
-    m[5] += d.x() * d.z();
-    m[6] += d.y() * d.y();
-    m[7] += d.y() * d.z();
-    m[8] += d.z() * d.z();
-    m[9] += 1;
-  }
+  });
   const size_t nc = keys.size();
   std::vector<Eigen::Vector3f> cell_normal(nc, Eigen::Vector3f::Zero());
   std::vector<float> cell_curv(nc, 1.0f);
