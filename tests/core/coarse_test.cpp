@@ -398,6 +398,29 @@ TEST(CoarseRegister, SurfOnRenderedPhotosRecoversTheTransform) {
   EXPECT_EQ(r1.target_from_source, r.target_from_source);
 }
 
+// The same, with the pixel -> point maps made by the colour mapping itself (ColourStation).
+TEST(CoarseRegister, SurfWithColourMappingMapsRecoversTheTransform) {
+  const PinholeCamera cam = TestCamera();
+  const Texture tex(15);
+  const Mat4 T = SourcePose();
+  SyntheticStation target = MakeStation("T", Mat4::Identity(), tex, cam);
+  SyntheticStation source = MakeStation("S", T, tex, cam);
+  Project project;
+  project.cameras[cam.id] = cam;
+  const TextureMaps tm = ColourStation(project, target.station);
+  const TextureMaps sm = ColourStation(project, source.station);
+  ASSERT_EQ(tm.image_maps.size(), 1u);
+  CoarseOptions o;
+  const StationFeatures ft = ComputeStationFeatures(target.station, o.surf);
+  const StationFeatures fs = ComputeStationFeatures(source.station, o.surf);
+  const CoarseResult r = CoarseRegister(target.station, ft, tm, source.station, fs, sm, o);
+  ASSERT_TRUE(r.success) << r.reason;
+  const PoseError e = ComparePoses(r.target_from_source, T);
+  EXPECT_LT(e.rotation_error_deg, 1.0);
+  EXPECT_LT(e.translation_error_m, 0.03);
+  EXPECT_GE(r.inliers, 20);
+}
+
 TEST(ComputeStationFeatures, UnloadedImageThrowsNamingTheStation) {
   Station s;
   s.id = "S7";
