@@ -326,9 +326,17 @@ SiteLayout BuildSite(uint64_t seed, int station_count) {
   std::vector<Eigen::Vector2d> station_xy;
   for (int i = 0; i < n; ++i) {
     const double f = n == 1 ? 0.5 : double(i) / (n - 1);
-    const double phi = (225.0 - 0.5 * arc + arc * f + rng.Uniform(-3, 3)) * kPi / 180;
-    const double r = (i % 2 == 0) ? rng.Uniform(7.0, 9.0) : rng.Uniform(10.5, 12.5);
-    station_xy.emplace_back(r * std::cos(phi), r * std::sin(phi));
+    Eigen::Vector2d xy;
+    for (int attempt = 0;; ++attempt) {
+      const double phi = (225.0 - 0.5 * arc + arc * f + rng.Uniform(-3, 3)) * kPi / 180;
+      const double r = (i % 2 == 0) ? rng.Uniform(7.0, 9.0) : rng.Uniform(10.5, 12.5);
+      xy = Eigen::Vector2d(r * std::cos(phi), r * std::sin(phi));
+      // Neighbours a few to fifteen metres apart, and no two stations on top of each other.
+      bool ok = i == 0 || ((xy - station_xy.back()).norm() >= 3.5 && (xy - station_xy.back()).norm() <= 14.0);
+      for (const Eigen::Vector2d& other : station_xy) ok = ok && (xy - other).norm() >= 2.5;
+      if (ok || attempt >= 200) break;
+    }
+    station_xy.push_back(xy);
   }
   const Eigen::Vector2d corner_xy(-0.25, -0.25);
   layout.corner = Eigen::Vector3d(-0.25, -0.25, 0);

@@ -127,20 +127,44 @@ TEST(Simulator, GroundAndBothFacadesAreLargePlanesInEveryStation) {
 }
 
 TEST(Simulator, StationsAreAFewToFifteenMetresApartWithSmallTilt) {
-  SimulationOptions o = Tiny();
-  o.stations = 5;
-  const Simulator sim(o);
-  const auto& st = sim.layout().stations;
-  ASSERT_EQ(st.size(), 5u);
-  for (size_t i = 0; i < st.size(); ++i) {
-    EXPECT_TRUE(IsRigid(st[i].world_from_station));
-    const Eigen::Vector3d z = st[i].world_from_station.block<3, 1>(0, 2);
-    const double tilt = std::acos(std::min(1.0, z.z())) * 180 / M_PI;
-    EXPECT_LT(tilt, 4.5);
-    if (i > 0) {
-      const double d = (st[i].world_from_station.block<3, 1>(0, 3) - st[i - 1].world_from_station.block<3, 1>(0, 3)).norm();
-      EXPECT_GT(d, 3.0);
-      EXPECT_LT(d, 15.0);
+  for (int trial = 0; trial < 20; ++trial) {
+    const int n = 2 + trial % 9;
+    const SiteLayout layout = BuildSite(uint64_t(500 + trial), n);
+    const auto& st = layout.stations;
+    ASSERT_EQ(st.size(), size_t(n));
+    for (size_t i = 0; i < st.size(); ++i) {
+      EXPECT_TRUE(IsRigid(st[i].world_from_station));
+      const Eigen::Vector3d z = st[i].world_from_station.block<3, 1>(0, 2);
+      const double tilt = std::acos(std::min(1.0, z.z())) * 180 / M_PI;
+      EXPECT_LT(tilt, 4.5);
+      if (i > 0) {
+        const double d = (st[i].world_from_station.block<3, 1>(0, 3) - st[i - 1].world_from_station.block<3, 1>(0, 3)).norm();
+        EXPECT_GT(d, 3.0) << "stations " << i << " and " << i + 1 << " of " << n;
+        EXPECT_LT(d, 15.0) << "stations " << i << " and " << i + 1 << " of " << n;
+      }
+    }
+  }
+}
+
+TEST(Simulator, EveryStationSeesTheBuildingCornerOnBothFacades) {
+  for (int trial = 0; trial < 30; ++trial) {
+    const int n = 1 + trial % 6;
+    SimulationOptions o = Tiny();
+    o.stations = n;
+    o.seed = 100 + trial;
+    const Simulator sim(o);
+    const Site& site = sim.layout().site;
+    for (int s = 0; s < n; ++s) {
+      const Eigen::Vector3d from = sim.layout().stations[s].world_from_station.block<3, 1>(0, 3);
+      // Points on facade 1 (y = -0.25) and facade 2 (x = -0.25) half a metre from the corner, low and high.
+      for (const Eigen::Vector3d& target : {Eigen::Vector3d(0.3, -0.25, 1.0), Eigen::Vector3d(0.3, -0.25, 7.0),
+                                            Eigen::Vector3d(-0.25, 0.3, 1.0), Eigen::Vector3d(-0.25, 0.3, 7.0)}) {
+        const Eigen::Vector3d d = target - from;
+        Hit hit;
+        ASSERT_TRUE(site.Intersect({from, d.normalized()}, 0.0, 100.0, &hit));
+        EXPECT_NEAR(hit.t, d.norm(), 0.3) << "station " << s << " of " << n << " does not see the corner at "
+                                          << target.transpose();
+      }
     }
   }
 }
