@@ -1,0 +1,158 @@
+#pragma once
+// The window's state, apart from rendering: stations shown, colour mode, the pair being registered,
+// the history of registration steps (undo/redo), the operator's plane choices, match filters, the
+// log and the recent-projects list. Panels change this state; the frame loop turns it into scene
+// changes. It holds no GL or VTK object, so it is tested without a display.
+#include <array>
+#include <deque>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/geometry/transform.h"
+#include "core/pipeline/pipeline.h"
+
+namespace stationreg::ui {
+
+enum class ColourMode { kPhoto, kStation, kIntensity, kPlane };
+// Which pose the source of the selected pair is drawn at.
+enum class PoseView { kCurrent, kOriginal, kCoarse, kFine };
+enum class CameraPreset { kFit, kTop, kFront, kSide };
+
+ColourMode ParseColourMode(const std::string& s);  // photo|station|intensity|plane; throws InputError
+const char* ColourModeName(ColourMode m);
+CameraPreset ParseCameraPreset(const std::string& s);  // fit|top|front|side; throws InputError
+
+struct StationView {
+  std::string id;
+  bool visible = true;
+  size_t points = 0;
+  bool loaded = false;
+  // "not loaded", "not registered", "reference", "coarse", "fine", "failed"
+  std::string status = "not loaded";
+  std::string reason;
+  Mat4 original_world_from_station = Mat4::Identity();  // as the project file had it
+  bool had_pose = false;
+};
+
+// One registration step the operator ran: the source's pose before and after.
+struct RegistrationStep {
+  std::string target, source;
+  Stage stage = Stage::kAll;
+  PairResult result;
+  Mat4 source_pose_before = Mat4::Identity();
+  Mat4 source_pose_after = Mat4::Identity();  // == before when the step failed
+  std::string source_status_before, source_status_after;
+};
+
+struct LogEntry {
+  enum class Level { kInfo, kWarning, kError };
+  Level level = Level::kInfo;
+  std::string text;
+};
+
+struct MatchFilter {
+  bool inliers_only = false;
+  int image_pair = -1;  // index into ImagePairs(), -1 = all
+};
+
+// The 2D matches of a coarse result that pass the filter, as indices into image_matches.
+std::vector<int> FilterMatches(const CoarseResult& coarse, const MatchFilter& filter);
+// The distinct (target image, source image) pairs of a coarse result, in order of first appearance.
+std::vector<std::pair<int, int>> ImagePairs(const CoarseResult& coarse);
+
+// A distinct colour for station i (0-255).
+std::array<unsigned char, 3> StationColour(int i);
+// A distinct colour for plane pair or plane id i.
+std::array<unsigned char, 3> PaletteColour(int i);
+
+class Model {
+ public:
+  // Stations from the project; statuses reset.
+  void SetProject(const Project& project);
+  std::vector<StationView>& stations() { return stations_; }
+  const std::vector<StationView>& stations() const { return stations_; }
+  int Find(const std::string& id) const;
+
+  // Selected pair (target, source) by station id; throws InputError for an unknown id or a pair of
+  // one station with itself.
+  void SelectPair(const std::string& target, const std::string& source);
+  const std::string& target() const { return target_; }
+  const std::string& source() const { return source_; }
+
+  // Records a finished registration step; drops the redo tail. Returns the step.
+  const RegistrationStep& PushStep(RegistrationStep step);
+  bool CanUndo() const { return position_ > 0; }
+  bool CanRedo() const { return position_ < history_.size(); }
+  // Steps back (forward); returns the step whose effect must be undone (redone), or null.
+  const RegistrationStep* Undo();
+  const RegistrationStep* Redo();
+  // The latest step still in effect for the pair (target, source), or null.
+  const RegistrationStep* LatestStep(const std::string& target, const std::string& source) const;
+  // The latest result in effect with a coarse (fine) part for the selected pair.
+  const PairResult* LatestCoarse() const;
+  const PairResult* LatestFine() const;
+  size_t history_size() const { return history_.size(); }
+  size_t history_position() const { return position_; }
+  const std::vector<RegistrationStep>& history() const { return history_; }
+
+  // Operator plane choices for the selected pair's next fine run.
+  PlaneChoices& choices() { return choices_; }
+  const PlaneChoices& choices() const { return choices_; }
+  void RejectPlanePair(int target_plane, int source_plane);
+  void ForcePlanePair(int target_plane, int source_plane);
+  void ClearPlaneChoices() { choices_ = {}; }
+  bool IsRejected(int target_plane, int source_plane) const;
+
+  // Log (bounded; newest last).
+  void Log(LogEntry::Level level, const std::string& text);
+  void Info(const std::string& t) { Log(LogEntry::Level::kInfo, t); }
+  void Error(const std::string& t) { Log(LogEntry::Level::kError, t); }
+  const std::deque<LogEntry>& log() const { return log_; }
+
+  ColourMode colour_mode = ColourMode::kPhoto;
+  PoseView pose_view = PoseView::kCurrent;
+  MatchFilter match_filter;
+  bool show_planes = false;
+  bool show_normals = false;
+  bool show_correspondences = true;
+  bool show_matches = false;  // the matches view is in front
+  int highlighted_match = -1;  // index into the latest coarse result's image_matches
+  int selected_plane_pair = -1;  // index into the latest fine result's plane_pairs
+
+ private:
+  std::vector<StationView> stations_;
+  std::string target_, source_;
+  std::vector<RegistrationStep> history_;
+  size_t position_ = 0;  // steps [0, position_) are in effect
+  PlaneChoices choices_;
+  std::deque<LogEntry> log_;
+};
+
+// A copy of the project's description (no loaded clouds or images) to be written to `new_path`:
+// relative paths are rewritten as absolute ones when the folder changes, so they still resolve.
+Project ProjectForSaving(const Project& project, const std::string& new_path);
+
+// The registration in effect as a result (formats.md "stationreg-result"): the stations' current
+// poses and statuses and, per pair, the latest step still in effect.
+ProjectResult ResultInEffect(const Model& model, const Project& project);
+
+// Recently opened projects, newest first, persisted as JSON in a config folder
+// ($XDG_CONFIG_HOME/stationreg or ~/.config/stationreg).
+class RecentProjects {
+ public:
+  explicit RecentProjects(std::string file = DefaultFile(), size_t limit = 10);
+  static std::string DefaultFile();
+  void Load();  // a missing or unreadable file gives an empty list
+  void Save() const;  // atomically; throws InputError when the folder cannot be written
+  void Add(const std::string& path);  // moves to front, drops the oldest beyond the limit
+  void Remove(const std::string& path);
+  const std::vector<std::string>& paths() const { return paths_; }
+
+ private:
+  std::string file_;
+  size_t limit_;
+  std::vector<std::string> paths_;
+};
+
+}  // namespace stationreg::ui

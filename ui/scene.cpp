@@ -1,0 +1,744 @@
+#include "ui/scene.h"
+
+#include <vtkActor.h>
+#include <vtkCallbackCommand.h>
+#include <vtkCamera.h>
+#include <vtkCellArray.h>
+#include <vtkCellData.h>
+#include <vtkEDLShading.h>
+#include <vtkFloatArray.h>
+#include <vtkGenericOpenGLRenderWindow.h>
+#include <vtkGenericRenderWindowInteractor.h>
+#include <vtkIdTypeArray.h>
+#include <vtkInteractorStyleTrackballCamera.h>
+#include <vtkMatrix4x4.h>
+#include <vtkOpenGLFramebufferObject.h>
+#include <vtkOpenGLRenderer.h>
+#include <vtkPointData.h>
+#include <vtkPoints.h>
+#include <vtkPolyData.h>
+#include <vtkPolyDataMapper.h>
+#include <vtkProperty.h>
+#include <vtkRenderStepsPass.h>
+#include <vtkRenderer.h>
+#include <vtkSmartPointer.h>
+#include <vtkSphereSource.h>
+#include <vtkTextureObject.h>
+#include <vtkUnsignedCharArray.h>
+
+#include <GL/gl.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <map>
+
+namespace stationreg::ui {
+namespace {
+
+template <class T>
+using Ptr = vtkSmartPointer<T>;
+template <class T>
+Ptr<T> New() {
+  return Ptr<T>::New();
+}
+
+using Clock = std::chrono::steady_clock;
+
+Ptr<vtkMatrix4x4> ToVtk(const Mat4& m) {
+  auto v = New<vtkMatrix4x4>();
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) v->SetElement(r, c, m(r, c));
+  return v;
+}
+
+// A cloud as one poly-vertex cell: cheap to build for millions of points.
+Ptr<vtkPolyData> PointsPolyData(const std::vector<Eigen::Vector3f>& pos, const std::vector<uint32_t>* subset) {
+  const vtkIdType n = subset ? vtkIdType(subset->size()) : vtkIdType(pos.size());
+  auto pts = New<vtkPoints>();
+  pts->SetDataTypeToFloat();
+  pts->SetNumberOfPoints(n);
+  auto* raw = static_cast<float*>(pts->GetVoidPointer(0));
+  for (vtkIdType i = 0; i < n; ++i) {
+    const auto& p = pos[subset ? (*subset)[i] : size_t(i)];
+    raw[3 * i] = p.x();
+    raw[3 * i + 1] = p.y();
+    raw[3 * i + 2] = p.z();
+  }
+  auto offsets = New<vtkIdTypeArray>();
+  offsets->SetNumberOfValues(2);
+  offsets->SetValue(0, 0);
+  offsets->SetValue(1, n);
+  auto conn = New<vtkIdTypeArray>();
+  conn->SetNumberOfValues(n);
+  vtkIdType* c = conn->GetPointer(0);
+  for (vtkIdType i = 0; i < n; ++i) c[i] = i;
+  auto verts = New<vtkCellArray>();
+  verts->SetData(offsets, conn);
+  auto pd = New<vtkPolyData>();
+  pd->SetPoints(pts);
+  if (n > 0) pd->SetVerts(verts);
+  return pd;
+}
+
+struct StationActors {
+  // What the colour modes need, compact: photo colour, quantised intensity, plane id per point.
+  std::vector<Eigen::Vector3f> positions;
+  std::vector<Rgb> photo;
+  std::vector<uint8_t> intensity;  // empty when the cloud has none
+  std::vector<int16_t> plane_of_point;  // -1 = none
+  std::array<unsigned char, 3> station_colour{200, 200, 200};
+  std::vector<Plane> planes;
+  std::vector<PlaneStyle> plane_styles;
+  std::vector<uint32_t> lod_subset;
+  Ptr<vtkPolyData> full, lod;
+  Ptr<vtkActor> full_actor, lod_actor, plane_actor, outline_actor, normal_actor;
+  bool visible = true;
+  Mat4 pose = Mat4::Identity();
+};
+
+}  // namespace
+
+struct Scene::Impl {
+  Ptr<vtkGenericOpenGLRenderWindow> window;
+  Ptr<vtkOpenGLRenderer> renderer;
+  Ptr<vtkGenericRenderWindowInteractor> interactor;
+  Ptr<vtkInteractorStyleTrackballCamera> style;
+  Ptr<vtkEDLShading> edl_pass;
+  Ptr<vtkRenderStepsPass> basic_pass;
+  std::map<int, StationActors> stations;
+  Ptr<vtkActor> corr_actor, highlight_actor, highlight_points_actor, corner_actor;
+  ColourMode mode = ColourMode::kPhoto;
+  bool planes_visible = false, normals_visible = false;
+  double point_size = 2.0;
+  bool edl = false, lod = true;
+  size_t lod_budget = 300000;
+  int w = 800, h = 600;
+  bool dirty = true;
+  bool interacting = false;
+  vtkMTimeType camera_mtime_rendered = 0;
+  Clock::time_point last_motion = Clock::now() - std::chrono::seconds(10);
+  bool last_lod = false;
+  double last_ms = 0;
+  size_t last_points = 0;
+  bool initialized = false;
+
+  bool Moving() const {
+    return interacting || (Clock::now() - last_motion) < std::chrono::milliseconds(250);
+  }
+  size_t Total() const {
+    size_t n = 0;
+    for (const auto& [i, s] : stations)
+      if (s.visible) n += s.positions.size();
+    return n;
+  }
+
+  Ptr<vtkUnsignedCharArray> Colours(const StationActors& s, const std::vector<uint32_t>* subset) const {
+    const size_t n = subset ? subset->size() : s.positions.size();
+    auto a = New<vtkUnsignedCharArray>();
+    a->SetName("colour");
+    a->SetNumberOfComponents(3);
+    a->SetNumberOfTuples(vtkIdType(n));
+    unsigned char* out = a->GetPointer(0);
+    for (size_t k = 0; k < n; ++k) {
+      const size_t i = subset ? (*subset)[k] : k;
+      unsigned char* o = out + 3 * k;
+      switch (mode) {
+        case ColourMode::kPhoto:
+          o[0] = s.photo[i][0];
+          o[1] = s.photo[i][1];
+          o[2] = s.photo[i][2];
+          break;
+        case ColourMode::kStation:
+          o[0] = s.station_colour[0];
+          o[1] = s.station_colour[1];
+          o[2] = s.station_colour[2];
+          break;
+        case ColourMode::kIntensity: {
+          const uint8_t g = s.intensity.empty() ? 150 : s.intensity[i];
+          o[0] = o[1] = o[2] = g;
+          break;
+        }
+        case ColourMode::kPlane: {
+          const int p = s.plane_of_point[i];
+          if (p < 0) {
+            o[0] = o[1] = o[2] = 90;
+          } else {
+            const auto c = PaletteColour(s.planes[p].id);
+            o[0] = c[0];
+            o[1] = c[1];
+            o[2] = c[2];
+          }
+          break;
+        }
+      }
+    }
+    return a;
+  }
+
+  void Recolour(StationActors& s) {
+    s.full->GetPointData()->SetScalars(Colours(s, nullptr));
+    s.lod->GetPointData()->SetScalars(Colours(s, &s.lod_subset));
+    s.full->Modified();
+    s.lod->Modified();
+  }
+
+  void RebuildLodSubsets() {
+    const size_t total = Total();
+    for (auto& [i, s] : stations) {
+      const size_t n = s.positions.size();
+      size_t want = n;
+      if (total > lod_budget && total > 0) want = std::max<size_t>(1, size_t(double(lod_budget) * n / total));
+      std::vector<uint32_t> sub;
+      if (want >= n) {
+        sub.resize(n);
+        for (size_t k = 0; k < n; ++k) sub[k] = uint32_t(k);
+      } else {
+        // Even stride with a fractional step: deterministic and spread over the whole cloud.
+        const double step = double(n) / double(want);
+        sub.reserve(want);
+        for (size_t k = 0; k < want; ++k) sub.push_back(uint32_t(std::min<double>(n - 1, std::floor(k * step))));
+      }
+      if (sub == s.lod_subset && s.lod) continue;
+      s.lod_subset = std::move(sub);
+      s.lod = PointsPolyData(s.positions, &s.lod_subset);
+      s.lod->GetPointData()->SetScalars(Colours(s, &s.lod_subset));
+      vtkPolyDataMapper::SafeDownCast(s.lod_actor->GetMapper())->SetInputData(s.lod);
+    }
+  }
+
+  Ptr<vtkActor> PointActor(vtkPolyData* pd) {
+    auto mapper = New<vtkPolyDataMapper>();
+    mapper->SetInputData(pd);
+    mapper->SetColorModeToDirectScalars();
+    mapper->ScalarVisibilityOn();
+    mapper->SetScalarModeToUsePointData();
+    auto actor = New<vtkActor>();
+    actor->SetMapper(mapper);
+    actor->GetProperty()->SetPointSize(float(point_size));
+    actor->GetProperty()->SetRepresentationToPoints();
+    actor->GetProperty()->LightingOff();
+    return actor;
+  }
+
+  void BuildPlaneActors(StationActors& s) {
+    for (auto* a : {s.plane_actor.Get(), s.outline_actor.Get(), s.normal_actor.Get()})
+      if (a) renderer->RemoveActor(a);
+    // Polygons (translucent), outlines (opaque) and normals, all in the station frame.
+    auto pts = New<vtkPoints>();
+    auto polys = New<vtkCellArray>();
+    auto lines = New<vtkCellArray>();
+    auto poly_colours = New<vtkUnsignedCharArray>();
+    poly_colours->SetNumberOfComponents(4);
+    auto line_colours = New<vtkUnsignedCharArray>();
+    line_colours->SetNumberOfComponents(3);
+    auto npts = New<vtkPoints>();
+    auto nlines = New<vtkCellArray>();
+    for (size_t k = 0; k < s.planes.size(); ++k) {
+      const Plane& p = s.planes[k];
+      const PlaneStyle st = k < s.plane_styles.size() ? s.plane_styles[k] : PlaneStyle{};
+      if (!st.visible || p.outline.size() < 3) continue;
+      std::vector<vtkIdType> ids;
+      for (const auto& q : p.outline) ids.push_back(pts->InsertNextPoint(q.x(), q.y(), q.z()));
+      polys->InsertNextCell(vtkIdType(ids.size()), ids.data());
+      const unsigned char rgba[4] = {st.colour[0], st.colour[1], st.colour[2],
+                                     (unsigned char)std::clamp(st.opacity * 255.0, 0.0, 255.0)};
+      poly_colours->InsertNextTypedTuple(rgba);
+      ids.push_back(ids.front());
+      lines->InsertNextCell(vtkIdType(ids.size()), ids.data());
+      line_colours->InsertNextTypedTuple(st.colour.data());
+      const vtkIdType a = npts->InsertNextPoint(p.centroid.x(), p.centroid.y(), p.centroid.z());
+      const Eigen::Vector3d tip = p.centroid + 0.6 * p.normal;
+      const vtkIdType b = npts->InsertNextPoint(tip.x(), tip.y(), tip.z());
+      const vtkIdType seg[2] = {a, b};
+      nlines->InsertNextCell(2, seg);
+    }
+    auto make = [&](vtkPoints* p, vtkCellArray* cells, bool is_poly, vtkUnsignedCharArray* colours) {
+      auto pd = New<vtkPolyData>();
+      pd->SetPoints(p);
+      if (is_poly) pd->SetPolys(cells); else pd->SetLines(cells);
+      if (colours) pd->GetCellData()->SetScalars(colours);
+      auto m = New<vtkPolyDataMapper>();
+      m->SetInputData(pd);
+      m->SetColorModeToDirectScalars();
+      m->SetScalarModeToUseCellData();
+      m->SetScalarVisibility(colours != nullptr);
+      auto actor = New<vtkActor>();
+      actor->SetMapper(m);
+      actor->GetProperty()->LightingOff();
+      return actor;
+    };
+    s.plane_actor = make(pts, polys, true, poly_colours);
+    s.plane_actor->ForceTranslucentOn();
+    s.outline_actor = make(pts, lines, false, line_colours);
+    s.outline_actor->GetProperty()->SetLineWidth(2.0f);
+    s.normal_actor = make(npts, nlines, false, nullptr);
+    s.normal_actor->GetProperty()->SetColor(1.0, 1.0, 0.2);
+    s.normal_actor->GetProperty()->SetLineWidth(2.0f);
+    for (auto* a : {s.plane_actor.Get(), s.outline_actor.Get(), s.normal_actor.Get()}) {
+      a->SetUserMatrix(ToVtk(s.pose));
+      renderer->AddActor(a);
+    }
+    UpdateVisibility(s);
+  }
+
+  void UpdateVisibility(StationActors& s) {
+    const bool use_lod = last_lod;
+    s.full_actor->SetVisibility(s.visible && !use_lod);
+    s.lod_actor->SetVisibility(s.visible && use_lod);
+    if (s.plane_actor) {
+      s.plane_actor->SetVisibility(s.visible && planes_visible);
+      s.outline_actor->SetVisibility(s.visible && planes_visible);
+      s.normal_actor->SetVisibility(s.visible && planes_visible && normals_visible);
+    }
+  }
+
+  Ptr<vtkActor> LineActor(const std::vector<Vec3>& a, const std::vector<Vec3>& b, const std::vector<bool>* inlier,
+                          const double rgb[3], float width) {
+    auto pts = New<vtkPoints>();
+    auto lines = New<vtkCellArray>();
+    auto colours = New<vtkUnsignedCharArray>();
+    colours->SetNumberOfComponents(3);
+    for (size_t i = 0; i < a.size() && i < b.size(); ++i) {
+      const vtkIdType seg[2] = {pts->InsertNextPoint(a[i].data()), pts->InsertNextPoint(b[i].data())};
+      lines->InsertNextCell(2, seg);
+      const bool in = inlier && i < inlier->size() && (*inlier)[i];
+      const unsigned char c[3] = {(unsigned char)(in ? 40 : 230), (unsigned char)(in ? 220 : 50),
+                                  (unsigned char)(in ? 60 : 40)};
+      colours->InsertNextTypedTuple(c);
+    }
+    auto pd = New<vtkPolyData>();
+    pd->SetPoints(pts);
+    pd->SetLines(lines);
+    if (inlier) pd->GetCellData()->SetScalars(colours);
+    auto m = New<vtkPolyDataMapper>();
+    m->SetInputData(pd);
+    m->SetColorModeToDirectScalars();
+    m->SetScalarModeToUseCellData();
+    m->SetScalarVisibility(inlier != nullptr);
+    auto actor = New<vtkActor>();
+    actor->SetMapper(m);
+    actor->GetProperty()->SetColor(rgb[0], rgb[1], rgb[2]);
+    actor->GetProperty()->SetLineWidth(width);
+    actor->GetProperty()->LightingOff();
+    return actor;
+  }
+};
+
+Scene::Scene() : impl_(std::make_unique<Impl>()) {}
+
+Scene::~Scene() {
+  if (impl_ && impl_->initialized) {
+    impl_->renderer->RemoveAllViewProps();
+    impl_->window->Finalize();
+  }
+}
+
+void Scene::Initialize(int width, int height) {
+  auto& d = *impl_;
+  d.w = std::max(width, 16);
+  d.h = std::max(height, 16);
+  d.window = New<vtkGenericOpenGLRenderWindow>();
+  d.window->SetOwnContext(false);
+  d.window->SetIsCurrent(true);
+  d.window->SetReadyForRendering(true);
+  d.window->SetMapped(1);
+  d.window->SetFrameBlitModeToNoBlit();
+  d.window->SetSwapBuffers(true);  // Frame() then copies the render into the display framebuffer; GLFW swaps
+  d.window->SetMultiSamples(0);
+  d.window->SetSize(d.w, d.h);
+  d.renderer = New<vtkOpenGLRenderer>();
+  d.renderer->SetBackground(0.11, 0.12, 0.14);
+  d.renderer->SetBackground2(0.28, 0.30, 0.34);
+  d.renderer->GradientBackgroundOn();
+  d.renderer->SetBackgroundAlpha(1.0);
+  d.window->AddRenderer(d.renderer);
+  d.interactor = New<vtkGenericRenderWindowInteractor>();
+  d.interactor->SetRenderWindow(d.window);
+  d.interactor->EnableRenderOff();
+  d.style = New<vtkInteractorStyleTrackballCamera>();
+  d.interactor->SetInteractorStyle(d.style);
+  d.interactor->UpdateSize(d.w, d.h);
+  d.basic_pass = New<vtkRenderStepsPass>();
+  d.edl_pass = New<vtkEDLShading>();
+  d.edl_pass->SetDelegatePass(d.basic_pass);
+
+  const double yellow[3] = {1.0, 0.9, 0.1};
+  d.highlight_actor = d.LineActor({}, {}, nullptr, yellow, 4.0f);
+  d.highlight_actor->VisibilityOff();
+  d.renderer->AddActor(d.highlight_actor);
+  d.highlight_points_actor = New<vtkActor>();
+  d.corner_actor = New<vtkActor>();
+  {
+    auto sphere = New<vtkSphereSource>();
+    sphere->SetRadius(0.12);
+    sphere->SetThetaResolution(16);
+    sphere->SetPhiResolution(12);
+    auto m = New<vtkPolyDataMapper>();
+    m->SetInputConnection(sphere->GetOutputPort());
+    d.corner_actor->SetMapper(m);
+    d.corner_actor->GetProperty()->SetColor(1.0, 0.1, 0.6);
+    d.corner_actor->VisibilityOff();
+    d.renderer->AddActor(d.corner_actor);
+  }
+  d.initialized = true;
+  d.dirty = true;
+}
+
+void Scene::Resize(int width, int height) {
+  auto& d = *impl_;
+  width = std::max(width, 16);
+  height = std::max(height, 16);
+  if (width == d.w && height == d.h) return;
+  d.w = width;
+  d.h = height;
+  d.window->SetSize(d.w, d.h);
+  d.interactor->UpdateSize(d.w, d.h);
+  d.dirty = true;
+}
+
+int Scene::width() const { return impl_->w; }
+int Scene::height() const { return impl_->h; }
+
+void Scene::ClearStations() {
+  auto& d = *impl_;
+  for (auto& [i, s] : d.stations) {
+    for (auto* a : {s.full_actor.Get(), s.lod_actor.Get(), s.plane_actor.Get(), s.outline_actor.Get(),
+                    s.normal_actor.Get()})
+      if (a) d.renderer->RemoveActor(a);
+  }
+  d.stations.clear();
+  d.dirty = true;
+}
+
+void Scene::RemoveStation(int index) {
+  auto& d = *impl_;
+  auto it = d.stations.find(index);
+  if (it == d.stations.end()) return;
+  for (auto* a : {it->second.full_actor.Get(), it->second.lod_actor.Get(), it->second.plane_actor.Get(),
+                  it->second.outline_actor.Get(), it->second.normal_actor.Get()})
+    if (a) d.renderer->RemoveActor(a);
+  d.stations.erase(it);
+  d.RebuildLodSubsets();
+  d.dirty = true;
+}
+
+void Scene::SetStation(int index, const Cloud& cloud, const std::vector<Plane>& planes, int colour_index) {
+  auto& d = *impl_;
+  RemoveStation(index);
+  StationActors& s = d.stations[index];
+  s.positions = cloud.positions;
+  const size_t n = cloud.size();
+  s.photo.assign(n, Rgb{150, 150, 150});
+  if (cloud.HasColors()) s.photo = cloud.colors;
+  if (cloud.HasIntensity()) {
+    // Robust range (2nd to 98th percentile) so a few bright returns do not grey out the rest.
+    std::vector<float> sorted = cloud.intensity;
+    const size_t lo_i = n / 50, hi_i = n - 1 - n / 50;
+    std::nth_element(sorted.begin(), sorted.begin() + lo_i, sorted.end());
+    const float lo = sorted[lo_i];
+    std::nth_element(sorted.begin(), sorted.begin() + hi_i, sorted.end());
+    const float hi = std::max(sorted[hi_i], lo + 1e-6f);
+    s.intensity.resize(n);
+    for (size_t i = 0; i < n; ++i)
+      s.intensity[i] = uint8_t(std::clamp((cloud.intensity[i] - lo) / (hi - lo), 0.0f, 1.0f) * 235 + 20);
+  }
+  s.planes = planes;
+  s.plane_of_point.assign(n, -1);
+  for (size_t k = 0; k < planes.size(); ++k)
+    for (uint32_t i : planes[k].inliers)
+      if (i < n) s.plane_of_point[i] = int16_t(k);
+  s.station_colour = StationColour(colour_index);
+  s.full = PointsPolyData(s.positions, nullptr);
+  s.full->GetPointData()->SetScalars(d.Colours(s, nullptr));
+  s.full_actor = d.PointActor(s.full);
+  s.lod = New<vtkPolyData>();
+  s.lod_actor = d.PointActor(s.lod);
+  s.full_actor->SetUserMatrix(ToVtk(s.pose));
+  s.lod_actor->SetUserMatrix(ToVtk(s.pose));
+  d.renderer->AddActor(s.full_actor);
+  d.renderer->AddActor(s.lod_actor);
+  s.lod_subset.clear();
+  s.lod = nullptr;
+  d.RebuildLodSubsets();
+  d.BuildPlaneActors(s);
+  d.dirty = true;
+}
+
+void Scene::SetStationVisible(int index, bool visible) {
+  auto& d = *impl_;
+  auto it = d.stations.find(index);
+  if (it == d.stations.end() || it->second.visible == visible) return;
+  it->second.visible = visible;
+  d.RebuildLodSubsets();
+  d.UpdateVisibility(it->second);
+  d.dirty = true;
+}
+
+void Scene::SetStationPose(int index, const Mat4& pose) {
+  auto& d = *impl_;
+  auto it = d.stations.find(index);
+  if (it == d.stations.end()) return;
+  if (it->second.pose.isApprox(pose, 1e-12) && it->second.full_actor->GetUserMatrix()) return;
+  it->second.pose = pose;
+  auto m = ToVtk(pose);
+  for (auto* a : {it->second.full_actor.Get(), it->second.lod_actor.Get(), it->second.plane_actor.Get(),
+                  it->second.outline_actor.Get(), it->second.normal_actor.Get()})
+    if (a) a->SetUserMatrix(m);
+  d.dirty = true;
+}
+
+void Scene::SetColourMode(ColourMode mode) {
+  auto& d = *impl_;
+  if (mode == d.mode) return;
+  d.mode = mode;
+  for (auto& [i, s] : d.stations) d.Recolour(s);
+  d.dirty = true;
+}
+
+void Scene::SetPlaneStyles(int index, const std::vector<PlaneStyle>& styles) {
+  auto& d = *impl_;
+  auto it = d.stations.find(index);
+  if (it == d.stations.end()) return;
+  it->second.plane_styles = styles;
+  d.BuildPlaneActors(it->second);
+  d.dirty = true;
+}
+
+void Scene::SetPlanesVisible(bool on) {
+  auto& d = *impl_;
+  if (d.planes_visible == on) return;
+  d.planes_visible = on;
+  for (auto& [i, s] : d.stations) d.UpdateVisibility(s);
+  d.dirty = true;
+}
+
+void Scene::SetNormalsVisible(bool on) {
+  auto& d = *impl_;
+  if (d.normals_visible == on) return;
+  d.normals_visible = on;
+  for (auto& [i, s] : d.stations) d.UpdateVisibility(s);
+  d.dirty = true;
+}
+
+void Scene::SetCorrespondences(const std::vector<Vec3>& a, const std::vector<Vec3>& b,
+                               const std::vector<bool>& inlier, bool visible) {
+  auto& d = *impl_;
+  if (d.corr_actor) d.renderer->RemoveActor(d.corr_actor);
+  const double white[3] = {1, 1, 1};
+  d.corr_actor = d.LineActor(a, b, &inlier, white, 1.5f);
+  d.corr_actor->SetVisibility(visible);
+  d.renderer->AddActor(d.corr_actor);
+  d.dirty = true;
+}
+
+void Scene::SetHighlight(bool on, const Vec3& a, const Vec3& b) {
+  auto& d = *impl_;
+  d.renderer->RemoveActor(d.highlight_actor);
+  d.renderer->RemoveActor(d.highlight_points_actor);
+  const double yellow[3] = {1.0, 0.9, 0.1};
+  d.highlight_actor = d.LineActor({a}, {b}, nullptr, yellow, 5.0f);
+  d.highlight_actor->SetVisibility(on);
+  d.renderer->AddActor(d.highlight_actor);
+  // The two end points, large, so the pair is found even when the line is short.
+  auto pd = New<vtkPolyData>();
+  auto pts = New<vtkPoints>();
+  pts->InsertNextPoint(a.data());
+  pts->InsertNextPoint(b.data());
+  auto verts = New<vtkCellArray>();
+  const vtkIdType ids[2] = {0, 1};
+  verts->InsertNextCell(2, ids);
+  pd->SetPoints(pts);
+  pd->SetVerts(verts);
+  auto m = New<vtkPolyDataMapper>();
+  m->SetInputData(pd);
+  d.highlight_points_actor = New<vtkActor>();
+  d.highlight_points_actor->SetMapper(m);
+  d.highlight_points_actor->GetProperty()->SetColor(1.0, 0.9, 0.1);
+  d.highlight_points_actor->GetProperty()->SetPointSize(12.0f);
+  d.highlight_points_actor->GetProperty()->LightingOff();
+  d.highlight_points_actor->SetVisibility(on);
+  d.renderer->AddActor(d.highlight_points_actor);
+  d.dirty = true;
+}
+
+void Scene::SetCorner(bool on, const Vec3& world) {
+  auto& d = *impl_;
+  d.corner_actor->SetPosition(world.x(), world.y(), world.z());
+  d.corner_actor->SetVisibility(on);
+  d.dirty = true;
+}
+
+void Scene::SetPointSize(double px) {
+  auto& d = *impl_;
+  if (px == d.point_size) return;
+  d.point_size = px;
+  for (auto& [i, s] : d.stations) {
+    s.full_actor->GetProperty()->SetPointSize(float(px));
+    s.lod_actor->GetProperty()->SetPointSize(float(px));
+  }
+  d.dirty = true;
+}
+double Scene::point_size() const { return impl_->point_size; }
+
+void Scene::SetEdl(bool on) {
+  auto& d = *impl_;
+  if (on == d.edl) return;
+  d.edl = on;
+  d.renderer->SetPass(on ? static_cast<vtkRenderPass*>(d.edl_pass) : nullptr);
+  d.dirty = true;
+}
+bool Scene::edl() const { return impl_->edl; }
+
+void Scene::SetLod(bool on, size_t budget) {
+  auto& d = *impl_;
+  budget = std::max<size_t>(budget, 1000);
+  if (on == d.lod && budget == d.lod_budget) return;
+  d.lod = on;
+  if (budget != d.lod_budget) {
+    d.lod_budget = budget;
+    d.RebuildLodSubsets();
+  }
+  d.dirty = true;
+}
+bool Scene::lod() const { return impl_->lod; }
+size_t Scene::lod_budget() const { return impl_->lod_budget; }
+
+void Scene::ApplyCamera(CameraPreset preset) {
+  auto& d = *impl_;
+  vtkCamera* cam = d.renderer->GetActiveCamera();
+  double b[6];
+  d.renderer->ComputeVisiblePropBounds(b);
+  double c[3] = {0, 0, 0};
+  if (b[0] <= b[1]) {
+    for (int k = 0; k < 3; ++k) c[k] = 0.5 * (b[2 * k] + b[2 * k + 1]);
+  }
+  cam->SetFocalPoint(c);
+  switch (preset) {
+    case CameraPreset::kTop:
+      cam->SetPosition(c[0], c[1], c[2] + 10);
+      cam->SetViewUp(0, 1, 0);
+      break;
+    case CameraPreset::kFront:
+      cam->SetPosition(c[0], c[1] - 10, c[2]);
+      cam->SetViewUp(0, 0, 1);
+      break;
+    case CameraPreset::kSide:
+      cam->SetPosition(c[0] + 10, c[1], c[2]);
+      cam->SetViewUp(0, 0, 1);
+      break;
+    case CameraPreset::kFit:
+      cam->SetPosition(c[0] - 6, c[1] - 8, c[2] + 7);
+      cam->SetViewUp(0, 0, 1);
+      break;
+  }
+  d.renderer->ResetCamera();
+  d.renderer->ResetCameraClippingRange();
+  // A jump, not a motion: the next frame draws everything.
+  d.camera_mtime_rendered = cam->GetMTime();
+  d.last_motion = Clock::now() - std::chrono::seconds(10);
+  d.dirty = true;
+}
+
+void Scene::Orbit(double degrees) {
+  auto& d = *impl_;
+  vtkCamera* cam = d.renderer->GetActiveCamera();
+  cam->Azimuth(degrees);
+  cam->OrthogonalizeViewUp();
+  d.renderer->ResetCameraClippingRange();
+  d.last_motion = Clock::now();
+  d.dirty = true;
+}
+
+void Scene::MouseMove(double x, double y) {
+  auto& d = *impl_;
+  d.interactor->SetEventInformationFlipY(int(x), int(y), 0, 0);
+  d.interactor->MouseMoveEvent();
+  if (d.interacting) {
+    d.last_motion = Clock::now();
+    d.dirty = true;
+  }
+}
+
+void Scene::MouseButton(int button, bool down, double x, double y, bool ctrl, bool shift) {
+  auto& d = *impl_;
+  d.interactor->SetEventInformationFlipY(int(x), int(y), ctrl ? 1 : 0, shift ? 1 : 0);
+  if (button == 0) down ? d.interactor->LeftButtonPressEvent() : d.interactor->LeftButtonReleaseEvent();
+  if (button == 1) down ? d.interactor->RightButtonPressEvent() : d.interactor->RightButtonReleaseEvent();
+  if (button == 2) down ? d.interactor->MiddleButtonPressEvent() : d.interactor->MiddleButtonReleaseEvent();
+  d.interacting = down;
+  d.last_motion = Clock::now();
+  d.dirty = true;
+}
+
+void Scene::Scroll(double dy, double x, double y) {
+  auto& d = *impl_;
+  d.interactor->SetEventInformationFlipY(int(x), int(y), 0, 0);
+  if (dy > 0) d.interactor->MouseWheelForwardEvent();
+  if (dy < 0) d.interactor->MouseWheelBackwardEvent();
+  d.last_motion = Clock::now();
+  d.dirty = true;
+}
+
+bool Scene::Interacting() const { return impl_->interacting; }
+
+bool Scene::NeedsRefine() const {
+  const auto& d = *impl_;
+  return d.last_lod && !d.Moving();
+}
+
+bool Scene::Render(bool force) {
+  auto& d = *impl_;
+  if (!d.initialized) return false;
+  vtkCamera* cam = d.renderer->GetActiveCamera();
+  if (cam->GetMTime() != d.camera_mtime_rendered) {
+    // Moved by the interactor since the last render.
+    if (d.camera_mtime_rendered != 0) d.last_motion = Clock::now();
+    d.dirty = true;
+  }
+  const bool want_lod = d.lod && d.Moving() && d.Total() > d.lod_budget;
+  if (want_lod != d.last_lod) d.dirty = true;
+  if (!d.dirty && !force) return false;
+  d.last_lod = want_lod;
+  for (auto& [i, s] : d.stations) d.UpdateVisibility(s);
+  d.renderer->ResetCameraClippingRange();
+  const auto t0 = Clock::now();
+  d.window->Render();
+  glFinish();
+  d.last_ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+  size_t drawn = 0;
+  for (const auto& [i, s] : d.stations)
+    if (s.visible) drawn += want_lod ? s.lod_subset.size() : s.positions.size();
+  d.last_points = drawn;
+  d.camera_mtime_rendered = cam->GetMTime();
+  d.dirty = false;
+  return true;
+}
+
+unsigned Scene::Texture() const {
+  const auto& d = *impl_;
+  if (!d.initialized) return 0;
+  auto* fbo = d.window->GetDisplayFramebuffer();
+  if (!fbo) return 0;
+  auto* tex = fbo->GetColorAttachmentAsTextureObject(0);
+  return tex ? tex->GetHandle() : 0;
+}
+
+bool Scene::WorldToView(const Vec3& world, double* x, double* y) const {
+  auto& d = *impl_;
+  d.renderer->SetWorldPoint(world.x(), world.y(), world.z(), 1.0);
+  d.renderer->WorldToDisplay();
+  double p[3];
+  d.renderer->GetDisplayPoint(p);
+  if (p[2] < 0 || p[2] > 1) return false;
+  *x = p[0];
+  *y = d.h - p[1];
+  return true;
+}
+
+double Scene::last_render_ms() const { return impl_->last_ms; }
+size_t Scene::last_drawn_points() const { return impl_->last_points; }
+bool Scene::last_was_lod() const { return impl_->last_lod; }
+size_t Scene::total_points() const { return impl_->Total(); }
+
+}  // namespace stationreg::ui

@@ -1,0 +1,91 @@
+#pragma once
+// The 3D view: the stations' clouds, plane overlays, correspondences and the corner point, rendered
+// by VTK into its own framebuffer on the window's OpenGL context (shown as an ImGui image). VTK
+// stays inside scene.cpp. A level of detail draws a subsample within a point budget while the
+// camera moves and the full clouds once it rests.
+#include <array>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "core/geometry/transform.h"
+#include "core/registration/planes.h"
+#include "core/station/cloud.h"
+#include "ui/model.h"
+
+namespace stationreg::ui {
+
+struct PlaneStyle {
+  std::array<unsigned char, 3> colour{160, 160, 160};
+  double opacity = 0.25;
+  bool visible = true;
+};
+
+class Scene {
+ public:
+  Scene();
+  ~Scene();
+  Scene(const Scene&) = delete;
+  Scene& operator=(const Scene&) = delete;
+
+  // Needs the window's OpenGL context current.
+  void Initialize(int width, int height);
+  void Resize(int width, int height);
+  int width() const;
+  int height() const;
+
+  void ClearStations();
+  // Adds or replaces station `index` (copies what it draws). `planes` give the plane colour mode.
+  void SetStation(int index, const Cloud& cloud, const std::vector<Plane>& planes, int colour_index);
+  void RemoveStation(int index);
+  void SetStationVisible(int index, bool visible);
+  void SetStationPose(int index, const Mat4& world_from_station);
+  void SetColourMode(ColourMode mode);
+  // Per plane (same order as the planes given to SetStation).
+  void SetPlaneStyles(int index, const std::vector<PlaneStyle>& styles);
+  void SetPlanesVisible(bool on);
+  void SetNormalsVisible(bool on);
+  // Lines between corresponding points, both in world coordinates.
+  void SetCorrespondences(const std::vector<Vec3>& a, const std::vector<Vec3>& b,
+                          const std::vector<bool>& inlier, bool visible);
+  void SetHighlight(bool on, const Vec3& a = Vec3::Zero(), const Vec3& b = Vec3::Zero());
+  void SetCorner(bool on, const Vec3& world = Vec3::Zero());
+
+  void SetPointSize(double px);
+  double point_size() const;
+  void SetEdl(bool on);
+  bool edl() const;
+  void SetLod(bool on, size_t budget_points);
+  bool lod() const;
+  size_t lod_budget() const;
+
+  // Camera presets jump (no level of detail); Orbit moves (level of detail while moving).
+  void ApplyCamera(CameraPreset preset);
+  void Orbit(double degrees);
+
+  // Mouse in view pixels, origin top-left. button: 0 left, 1 right, 2 middle.
+  void MouseMove(double x, double y);
+  void MouseButton(int button, bool down, double x, double y, bool ctrl, bool shift);
+  void Scroll(double dy, double x, double y);
+  bool Interacting() const;
+
+  // Renders when something changed (or `force`); returns true when it rendered.
+  bool Render(bool force = false);
+  // Whether a further render is due without new input (the level of detail is waiting to refine).
+  bool NeedsRefine() const;
+  // The colour texture of the last render (GL name), 0 before the first.
+  unsigned Texture() const;
+  // World point to view pixels (origin top-left); false when behind the camera.
+  bool WorldToView(const Vec3& world, double* x, double* y) const;
+
+  double last_render_ms() const;
+  size_t last_drawn_points() const;
+  bool last_was_lod() const;
+  size_t total_points() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace stationreg::ui

@@ -1,0 +1,34 @@
+#pragma once
+// Command scripts for the window (`stationreg gui PROJECT --script FILE`): one command a line, `#`
+// starts a comment. Used for end-to-end tests and demos; an error ends the program non-zero.
+//
+//   open PROJECT                 select-pair TARGET SOURCE      run coarse|fine|all
+//   wait                         show-planes on|off             show-matches on|off
+//   show-normals on|off          show-correspondences on|off    camera top|front|side|fit
+//   colour-mode photo|station|intensity|plane                   point-size N
+//   lod on|off                   edl on|off                     pose original|coarse|fine|current
+//   reject-plane-pair T S        force-plane-pair T S           highlight-match N
+//   inliers-only on|off          visible STATION on|off         undo        redo
+//   orbit DEGREES [FRAMES]       frames N                       screenshot FILE.png
+//   export FILE                  save FILE                      quit
+//   expect-status STATION STATUS (ends with exit code 3 when the station's status differs)
+#include <string>
+#include <vector>
+
+namespace stationreg::ui {
+
+struct ScriptCommand {
+  int line = 0;  // 1-based line in the script
+  std::string name;
+  std::vector<std::string> args;
+};
+
+// Parses and checks the script text (command names and argument counts and values). Throws
+// InputError naming `source` and the line for an unknown command or a bad argument.
+std::vector<ScriptCommand> ParseScript(const std::string& text, const std::string& source = "script");
+std::vector<ScriptCommand> LoadScript(const std::string& path);
+
+// "on"/"off" (also true/false, 1/0); throws InputError naming the command's line otherwise.
+bool ParseOnOff(const ScriptCommand& c, size_t arg);
+
+}  // namespace stationreg::ui
