@@ -19,15 +19,10 @@ file(WRITE ${PROJECT_BINARY_DIR}/stationreg-build-tree.txt
 install(FILES ${PROJECT_SOURCE_DIR}/resources/settings.json DESTINATION ${STATIONREG_DATA_DIR})
 install(DIRECTORY ${PROJECT_SOURCE_DIR}/resources/icons DESTINATION ${STATIONREG_DATA_DIR})
 
-# The sample project is made at build time by `stationreg simulate` (app/CMakeLists.txt) into
-# ${PROJECT_BINARY_DIR}/sample; a package without it is broken, so the rule is not optional.
+# The sample project is made at build time by `stationreg simulate` (target stationreg_sample in
+# app/CMakeLists.txt) into ${PROJECT_BINARY_DIR}/sample; a package without it is broken, so the rule is not
+# optional.
 set(STATIONREG_SAMPLE_DIR ${PROJECT_BINARY_DIR}/sample)
-foreach(candidate stationreg_sample sample)
-  if(TARGET ${candidate})
-    set(STATIONREG_SAMPLE_TARGET ${candidate})
-    break()
-  endif()
-endforeach()
 install(CODE "
   if(NOT EXISTS \"${STATIONREG_SAMPLE_DIR}/site.stationreg.json\")
     message(FATAL_ERROR \"sample project ${STATIONREG_SAMPLE_DIR}/site.stationreg.json is missing: \"
@@ -124,7 +119,9 @@ if(TARGET packaging_test)
   target_link_libraries(packaging_test PRIVATE nlohmann_json::nlohmann_json)
   # The test packages what the build made: the executable and the sample project must be up to date.
   add_dependencies(packaging_test stationreg)
-  if(STATIONREG_SAMPLE_TARGET)
-    add_dependencies(packaging_test ${STATIONREG_SAMPLE_TARGET})
-  endif()
+  add_dependencies(packaging_test stationreg_sample)
+endif()
+# The build tree's resource lookup is tested against the build's own sample project.
+if(TARGET resources_test)
+  add_dependencies(resources_test stationreg_sample)
 endif()

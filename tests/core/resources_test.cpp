@@ -49,14 +49,10 @@ TEST(Resources, ResourceFileReturnsExistingFilesAndNamesMissingOnes) {
   }
 }
 
-TEST(Resources, SampleProjectIsTheBuildsSampleWhenItExists) {
-  const fs::path expected = BuildDir() / "sample" / "site.stationreg.json";
+TEST(Resources, SampleProjectIsTheBuildsOwnSample) {
   const std::string sample = stationreg::SampleProjectPath();
-  if (fs::is_regular_file(expected)) {
-    EXPECT_EQ(fs::canonical(sample), expected);
-  } else {
-    EXPECT_EQ(sample, "") << "no sample built, so none may be reported";
-  }
+  ASSERT_FALSE(sample.empty()) << "the build makes sample/site.stationreg.json (target stationreg_sample)";
+  EXPECT_EQ(fs::canonical(sample), BuildDir() / "sample" / "site.stationreg.json");
 }
 
 TEST(Resources, FontIsAnExistingTrueTypeFileOrNone) {
