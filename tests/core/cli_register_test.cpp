@@ -2,6 +2,7 @@
 // `stationreg export` merges it; a project whose stations see different scenes must fail (exit 3).
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -40,6 +41,19 @@ class CliRegister : public ::testing::Test {
     for (auto& im : other["images"]) im["path"] = dir_ + "/b/" + im["path"].get<std::string>();
     a["stations"][1] = other;
     std::ofstream(dir_ + "/a/mixed.stationreg.json") << a.dump(1);
+    // Starting poses for --stage fine: the ground truth moved by about 1 degree and 5 cm.
+    json f = json::parse(Slurp(dir_ + "/a/site.stationreg.json"));
+    const double c = std::cos(M_PI / 180), s = std::sin(M_PI / 180);
+    const double dT[16] = {c, -s, 0, 0.04, s, c, 0, -0.03, 0, 0, 1, 0.01, 0, 0, 0, 1};
+    for (auto& st : f["stations"]) {
+      const auto g = st["ground_truth"]["world_from_station"].get<std::vector<double>>();
+      std::vector<double> w(16, 0.0);
+      for (int r = 0; r < 4; ++r)
+        for (int k = 0; k < 4; ++k)
+          for (int m = 0; m < 4; ++m) w[r * 4 + k] += g[r * 4 + m] * (st["id"] == "S1" ? (m == k ? 1.0 : 0.0) : dT[m * 4 + k]);
+      st["world_from_station"] = w;
+    }
+    std::ofstream(dir_ + "/a/start.stationreg.json") << f.dump(1);
   }
   static std::string dir_;
 };
@@ -108,6 +122,19 @@ TEST_F(CliRegister, StageFineWithoutStartingPosesSaysWhatIsMissing) {
   const json r = json::parse(Slurp(d + "/fine.json"));
   EXPECT_EQ(r["pairs"][0]["status"], "failed");
   EXPECT_NE(r["pairs"][0]["reason"].get<std::string>().find("world_from_station"), std::string::npos);
+}
+
+TEST_F(CliRegister, StageFineFromStartingPosesRefinesThem) {
+  const std::string d = dir_ + "/a";
+  std::string out;
+  const int rc = test::RunStationreg("register " + d + "/start.stationreg.json --stage fine --json " + d + "/start.json --quiet", &out);
+  ASSERT_EQ(rc, 0) << out;
+  const json r = json::parse(Slurp(d + "/start.json"));
+  const json& p = r["pairs"][0];
+  EXPECT_EQ(p["status"], "ok");
+  EXPECT_EQ(p["coarse_method"], "given");
+  EXPECT_LT(p["evaluation"]["rotation_error_deg"].get<double>(), 0.3);
+  EXPECT_LT(p["evaluation"]["translation_error_m"].get<double>(), 0.03);
 }
 
 TEST(CliRegisterInput, BadInputExitsTwoNamingTheProblem) {
