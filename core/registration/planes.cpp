@@ -6,7 +6,8 @@
 // them on a sample of the points still unassigned (distance within distance_threshold_m and normal
 // within normal_angle_deg), takes all inliers of the best, refits, and splits them into connected
 // patches (cells of connectivity_m, 26-connected). Each patch large enough becomes a Plane, refit by
-// least squares on its own inliers. The assigned points leave the pool and the next round starts.
+// least squares on its own inliers. The assigned points leave the pool and the next round starts;
+// rounds go on until no plane is left, and the max_planes patches with most inliers are kept.
 //
 // Orientation and labels: a plane's normal points towards the scanner origin. "horizontal" means the
 // normal is within 10 degrees of the station's z axis (up or down); "vertical" means the normal is
@@ -322,20 +323,25 @@ std::vector<Plane> ExtractPlanes(const Cloud& cloud, const Eigen::Vector3d& orig
     return std::abs(nj.dot(n)) >= cos_agree;
   };
 
-  for (int round = 0; round < max_rounds && static_cast<int>(found.size()) < options.max_planes; ++round) {
+  // Patches are collected beyond max_planes (a sparse far ground breaks into many small islands
+  // that must not crowd out the walls); the largest max_planes are kept.
+  const size_t max_found = static_cast<size_t>(options.max_planes) * 4;
+  std::vector<uint32_t> seeds, sample, inl;
+  seeds.reserve(nv);
+  std::vector<std::vector<uint32_t>> parts(threads);
+  for (int round = 0; round < max_rounds && found.size() < max_found; ++round) {
     CheckCancel(job);
-    ReportProgress(job, 0.2 + 0.75 * found.size() / options.max_planes, "planes: RANSAC");
+    ReportProgress(job, 0.2 + 0.75 * round / max_rounds, "planes: RANSAC");
     // Compact the pool.
     pool.erase(std::remove_if(pool.begin(), pool.end(), [&](uint32_t i) { return !alive[i]; }), pool.end());
     if (pool.size() < static_cast<size_t>(options.min_points)) break;
     // Seeds: planar points of the pool.
-    std::vector<uint32_t> seeds;
-    seeds.reserve(pool.size());
+    seeds.clear();
     for (uint32_t i : pool)
       if (w.curvature[i] < 0.05f) seeds.push_back(i);
     if (seeds.size() < 3) break;
     // Score sample drawn from the pool.
-    std::vector<uint32_t> sample;
+    sample.clear();
     if (pool.size() <= kSample) {
       sample = pool;
     } else {
@@ -369,11 +375,17 @@ std::vector<Plane> ExtractPlanes(const Cloud& cloud, const Eigen::Vector3d& orig
     }
     if (best_score * scale < options.min_points) break;
     // All inliers of the best hypothesis; refit on them and collect again.
-    std::vector<uint32_t> inl;
     for (int pass = 0; pass < 2; ++pass) {
+      ParallelFor(pool.size(), threads, [&](size_t b, size_t e, int t) {
+        parts[t].clear();
+        for (size_t q = b; q < e; ++q)
+          if (is_inlier(pool[q], best_n, best_d)) parts[t].push_back(pool[q]);
+      });
       inl.clear();
-      for (uint32_t j : pool)
-        if (is_inlier(j, best_n, best_d)) inl.push_back(j);
+      for (auto& part : parts) {
+        inl.insert(inl.end(), part.begin(), part.end());
+        part.clear();
+      }
       planes_detail::PlaneFit fit;
       if (pass == 0 && FitVoxels(inl, w.pts, &fit)) {
         best_n = fit.normal.cast<float>();
@@ -411,7 +423,7 @@ std::vector<Plane> ExtractPlanes(const Cloud& cloud, const Eigen::Vector3d& orig
       f.voxels = std::move(patch.voxels);
       found.push_back(std::move(f));
       any = true;
-      if (static_cast<int>(found.size()) >= options.max_planes) break;
+      if (found.size() >= max_found) break;
     }
     rounds_without_plane = any ? 0 : rounds_without_plane + 1;
     if (rounds_without_plane > 10) break;
@@ -430,7 +442,8 @@ std::vector<Plane> ExtractPlanes(const Cloud& cloud, const Eigen::Vector3d& orig
     if (ca.y() != cb.y()) return ca.y() < cb.y();
     return ca.z() < cb.z();
   });
-  planes.resize(found.size());
+  if (order.size() > static_cast<size_t>(options.max_planes)) order.resize(options.max_planes);
+  planes.resize(order.size());
   const double cos_label = std::cos(kLabelAngleDeg * kDeg), sin_label = std::sin(kLabelAngleDeg * kDeg);
   for (size_t k = 0; k < order.size(); ++k) {
     const Found& f = found[order[k]];
