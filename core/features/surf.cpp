@@ -7,7 +7,9 @@
 //   kept only in a rolling window of three rows per filter size, so the non-maximum suppression reads
 //   them while they are still in the cache and the integral image is swept once per octave;
 // - orientation and descriptor read Haar responses straight from the integral image at the rotated
-//   sample points (9 reads per sample for both dx and dy), with Gaussian weights from tables.
+//   sample points, without resampling the image: the integral image is interpolated bilinearly, which
+//   gives exact box sums over boxes with fractional sides, so sample points and wavelet sizes are used
+//   exactly as defined (no rounding to whole pixels); Gaussian weights come from tables.
 //
 // Geometry: octave o samples every s = 2^o pixels; sample (i, j) of an octave is centred at pixel
 // (j s + (s - 1) / 2, i s + (s - 1) / 2), pixel centres at integers. The filter of layer l in octave o is

@@ -26,6 +26,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <ctime>
 #include <filesystem>
 #include <fstream>
 #include <functional>
@@ -153,13 +154,18 @@ double Median(std::vector<double> v) {
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
-double MedianTime(int repeats, const std::function<void()>& f) {
-  std::vector<double> t;
+// Median wall time, ms; *cpu (if given) gets the median process CPU time, which on a busy machine is
+// the steadier figure for one-thread runs.
+double MedianTime(int repeats, const std::function<void()>& f, double* cpu = nullptr) {
+  std::vector<double> t, c;
   for (int r = 0; r < repeats; ++r) {
     const auto start = Clock::now();
+    const std::clock_t cpu_start = std::clock();
     f();
+    c.push_back(1000.0 * static_cast<double>(std::clock() - cpu_start) / CLOCKS_PER_SEC);
     t.push_back(Ms(start));
   }
+  if (cpu) *cpu = Median(c);
   return Median(t);
 }
 
@@ -322,10 +328,10 @@ int main(int argc, char** argv) {
   const int default_threads = cv::getNumThreads();
   std::printf("Detection + description, ms (median of %d runs; 640x480 over %zu photos)\n", repeats,
               small.size());
-  std::printf("%-12s %12s %12s %10s | %12s %12s %10s\n", "detector", "640 1 thr", "640 all thr", "keypoints",
-              "2560 1 thr", "2560 all thr", "keypoints");
+  std::printf("%-12s %11s %11s %11s %9s | %11s %11s %11s %9s\n", "detector", "640 1 thr", "(cpu)", "640 all",
+              "keypoints", "2560 1 thr", "(cpu)", "2560 all", "keypoints");
   std::vector<double> t_small_1(detectors.size()), t_big_1(detectors.size()), t_small_n(detectors.size()),
-      t_big_n(detectors.size());
+      t_big_n(detectors.size()), c_small_1(detectors.size()), c_big_1(detectors.size());
   // SURF is timed at the hessian threshold that gives about SIFT's keypoint count on the same photo.
   const double match_hessian = hessian;
   auto calibrate = [&](const cv::Mat& img) {
@@ -349,28 +355,33 @@ int main(int argc, char** argv) {
   for (size_t d = 0; d < detectors.size(); ++d) {
     double kp_small = 0;
     size_t kp_big = 0;
-    std::vector<double> s1, sn;
+    std::vector<double> s1, sn, c1;
     hessian = hessian_small;
     for (const auto& img : small) {
       cv::setNumThreads(1);
-      s1.push_back(MedianTime(repeats, [&] { kp_small += detectors[d].run(img, 1).points.size(); }));
+      double cpu = 0;
+      s1.push_back(MedianTime(repeats, [&] { kp_small += detectors[d].run(img, 1).points.size(); }, &cpu));
+      c1.push_back(cpu);
       cv::setNumThreads(default_threads);
       sn.push_back(MedianTime(repeats, [&] { detectors[d].run(img, 0); }));
     }
     kp_small /= repeats * small.size();
     t_small_1[d] = Median(s1);
+    c_small_1[d] = Median(c1);
     t_small_n[d] = Median(sn);
     hessian = hessian_big;
     cv::setNumThreads(1);
-    t_big_1[d] = MedianTime(repeats, [&] { kp_big = detectors[d].run(big, 1).points.size(); });
+    t_big_1[d] = MedianTime(repeats, [&] { kp_big = detectors[d].run(big, 1).points.size(); }, &c_big_1[d]);
     cv::setNumThreads(default_threads);
     t_big_n[d] = MedianTime(repeats, [&] { detectors[d].run(big, 0); });
-    std::printf("%-12s %12.1f %12.1f %10.0f | %12.1f %12.1f %10zu\n", detectors[d].name.c_str(), t_small_1[d],
-                t_small_n[d], kp_small, t_big_1[d], t_big_n[d], kp_big);
+    std::printf("%-12s %11.1f %11.1f %11.1f %9.0f | %11.1f %11.1f %11.1f %9zu\n", detectors[d].name.c_str(),
+                t_small_1[d], c_small_1[d], t_small_n[d], kp_small, t_big_1[d], c_big_1[d], t_big_n[d], kp_big);
   }
-  std::printf("SURF/SIFT time, one thread: 640x480 %.2fx (target <= 0.8), 2560x1920 %.2fx (target <= 0.35)\n",
+  std::printf("SURF/SIFT CPU time, one thread: 640x480 %.2fx (target <= 0.8), 2560x1920 %.2fx (target <= 0.35)\n",
+              c_small_1[0] / c_small_1[1], c_big_1[0] / c_big_1[1]);
+  std::printf("SURF/SIFT wall time, one thread: 640x480 %.2fx (target <= 0.8), 2560x1920 %.2fx (target <= 0.35)\n",
               t_small_1[0] / t_small_1[1], t_big_1[0] / t_big_1[1]);
-  std::printf("SURF/SIFT time, all threads: 640x480 %.2fx, 2560x1920 %.2fx\n\n", t_small_n[0] / t_small_n[1],
+  std::printf("SURF/SIFT wall time, all threads: 640x480 %.2fx, 2560x1920 %.2fx\n\n", t_small_n[0] / t_small_n[1],
               t_big_n[0] / t_big_n[1]);
 
   hessian = match_hessian;
