@@ -243,7 +243,7 @@ Vec3 BrickAlbedo(uint64_t seed, double u, double v, double fw, const Vec3& base)
   brick = Mix(base * 0.97, brick, k);
   brick *= 1.0 + 0.12 * k * ValueNoise(hb, u * 60, v * 60) * Resolved(0.02, fw);
   const double mortar_cov =
-      std::max(PulseCoverage(v, course, joint, fw), PulseCoverage(u + offset, length, joint, fw * (k > 0.5 ? 1 : 1)));
+      std::max(PulseCoverage(v, course, joint, fw), PulseCoverage(u + offset, length, joint, fw));
   const Vec3 mortar = Vec3(0.42, 0.40, 0.37) * (1.0 + 0.1 * ValueNoise(seed + 7, u * 40, v * 40) * Resolved(0.03, fw));
   return Mix(brick, mortar, mortar_cov);
 }

@@ -22,7 +22,11 @@ namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 constexpr int kLines = 4;
-constexpr double kFanHalfRad = 95.0 * kPi / 180.0;
+// The 190 degree fan of each line scanner, as theta3: from 50 degrees below the horizontal, over the
+// zenith, to 40 degrees above the horizontal on the far side. The scanners do not look into the
+// tripod; the ground within about a metre of the station is the blind spot.
+constexpr double kFanLowRad = -50.0 * kPi / 180.0;
+constexpr double kFanRad = 190.0 * kPi / 180.0;
 
 int ThreadCount(int requested) {
   if (requested > 0) return requested;
@@ -216,7 +220,7 @@ void Simulator::Scan(int index, SimStation* st, JobControl* job) const {
       for (int k = 0; k < kLines; ++k) {
         const double t1 = 2 * kPi * (j + 0.25 * k) / P0 + 0.5 * kPi * k;
         for (int i = 0; i < S0; ++i) {
-          const double t3 = -kFanHalfRad + 2 * kFanHalfRad * i / (S0 - 1);
+          const double t3 = kFanLowRad + kFanRad * i / (S0 - 1);
           Eigen::Vector3d o, d;
           ray_of(k, std::cos(t1), std::sin(t1), std::cos(t3), std::sin(t3), &o, &d);
           Hit h;
@@ -235,7 +239,7 @@ void Simulator::Scan(int index, SimStation* st, JobControl* job) const {
 
   std::vector<double> t3(S), c3(S), s3(S);
   for (int i = 0; i < S; ++i) {
-    t3[i] = AsWritten(-kFanHalfRad + 2 * kFanHalfRad * i / (S - 1));
+    t3[i] = AsWritten(kFanLowRad + kFanRad * i / (S - 1));
     c3[i] = std::cos(t3[i]);
     s3[i] = std::sin(t3[i]);
   }
@@ -463,9 +467,8 @@ std::string WriteSimulatedProject(const SimulationOptions& options, const std::s
   Simulator sim(options);
   const int n = sim.station_count();
   for (int i = 0; i < n; ++i) {
-    JobControl* sub = job;
     ReportProgress(job, double(i) / n, "station " + sim.StationId(i));
-    SimStation st = sim.SimulateStation(i, sub);
+    SimStation st = sim.SimulateStation(i, job);
     const std::string csv = sim.RawCsv(st);
     WriteFileAtomically((fs::path(dir) / sim.CsvName(i)).string(), [&](std::ostream& out) { out.write(csv.data(), std::streamsize(csv.size())); });
     std::vector<std::string> encoded(st.photos.size());

@@ -1,8 +1,8 @@
 #pragma once
 // The paper's robotic hybrid LiDAR, simulated on the synthetic construction site of site.h.
 //
-// Scanner: four line scanners (SICK LMS511-like: a 190 degree fan from 5 degrees past straight down
-// to 5 degrees past straight up, a fraction of a degree step, 0.7 to 40 m range, a few millimetres of
+// Scanner: four line scanners (SICK LMS511-like: a 190 degree fan from 50 degrees below the horizontal
+// over the zenith to 40 degrees above the horizontal behind, a fraction of a degree step, 0.7 to 40 m range, a few millimetres of
 // range noise, no return from the sky or beyond the range, mixed returns where the beam's footprint
 // straddles an edge) on a body that turns a full circle. Line k is mounted facing 90 * k degrees
 // around the body, so its own azimuth -- the theta1 that Eq. (1) takes and that the raw CSV holds --
