@@ -4,7 +4,7 @@
 //   BUILD/bench/bench_features [--data DIR] [--pairs FILE] [--hessian H] [--repeats N]
 //       [--descriptor-sigma S] [--octaves N] [--intervals N] [--upright 0|1] [--extended 0|1] [--timing 0|1] [--peers 0|1] [--per-pair 0|1]
 // defaults: --data ../shared/data/7scenes-redkitchen (beside the repo), --pairs ../shared/tools/pairs20.txt,
-// --hessian 200, --repeats 3, SURF's default options, timing and peers on (--peers 0 measures SURF
+// --hessian 150, --repeats 3, SURF's default options, timing and peers on (--peers 0 measures SURF
 // and SIFT only). A second SURF row with descriptor sigma 4 is added unless that is the one asked for.
 //
 // Matching protocol for every detector: brute-force 2-NN, ratio 0.8, mutual check (L2 for SURF and SIFT,
@@ -175,7 +175,7 @@ int main(int argc, char** argv) {
   const fs::path repo = fs::path(__FILE__).parent_path().parent_path().parent_path();
   std::string data = (repo.parent_path() / "shared/data/7scenes-redkitchen").string();
   std::string pairs_file = (repo.parent_path() / "shared/tools/pairs20.txt").string();
-  double hessian = 200.0, descriptor_sigma = stationreg::SurfOptions().descriptor_sigma;
+  double hessian = 150.0, descriptor_sigma = stationreg::SurfOptions().descriptor_sigma;
   int repeats = 3, intervals = stationreg::SurfOptions().intervals, octaves = stationreg::SurfOptions().octaves;
   bool timing = true, peers = true, upright = false, extended = false, per_pair = false;
   for (int i = 1; i + 1 < argc; i += 2) {
