@@ -5,6 +5,9 @@
 #include <cmath>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <vector>
 
 #include "core/common/atomic_file.h"
 #include "core/common/error.h"
@@ -33,12 +36,109 @@ double LoadField(const uint8_t* p, uint8_t datatype) {
   }
 }
 
+// PCL's reader trusts the header; a file that is not a PCD file or is cut short can crash it. So
+// the header is checked here first, and the body's size against it.
+void CheckPcdFile(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw InputError(path + ": cannot open");
+  in.seekg(0, std::ios::end);
+  const uint64_t file_size = static_cast<uint64_t>(in.tellg());
+  in.seekg(0, std::ios::beg);
+  std::vector<std::string> fields;
+  std::vector<int> sizes, counts;
+  std::vector<char> types;
+  uint64_t width = 0, height = 1, points = 0;
+  bool have_width = false, have_points = false;
+  std::string data;
+  std::string line;
+  int line_no = 0;
+  auto fail = [&](const std::string& what) {
+    throw InputError(path + ": not a valid PCD file (header line " + std::to_string(line_no) + ": " + what + ")");
+  };
+  auto number = [&](const std::string& tok) -> uint64_t {
+    char* end = nullptr;
+    const unsigned long long v = std::strtoull(tok.c_str(), &end, 10);
+    if (tok.empty() || *end != '\0' || tok[0] == '-') fail("'" + tok + "' is not a count");
+    return v;
+  };
+  while (data.empty() && std::getline(in, line)) {
+    ++line_no;
+    if (line_no > 200 || line.size() > 100000) fail("no DATA line");
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.empty() || line[0] == '#') continue;
+    std::istringstream ls(line);
+    std::string key, tok;
+    ls >> key;
+    std::vector<std::string> toks;
+    while (ls >> tok) toks.push_back(tok);
+    if (key == "VERSION" || key == "VIEWPOINT") {
+    } else if (key == "FIELDS") {
+      fields = toks;
+    } else if (key == "SIZE") {
+      for (const auto& t : toks) {
+        const uint64_t v = number(t);
+        if (v != 1 && v != 2 && v != 4 && v != 8) fail("SIZE must be 1, 2, 4 or 8");
+        sizes.push_back(int(v));
+      }
+    } else if (key == "TYPE") {
+      for (const auto& t : toks) {
+        if (t.size() != 1 || (t[0] != 'F' && t[0] != 'U' && t[0] != 'I')) fail("TYPE must be F, U or I");
+        types.push_back(t[0]);
+      }
+    } else if (key == "COUNT") {
+      for (const auto& t : toks) counts.push_back(int(number(t)));
+    } else if (key == "WIDTH" && toks.size() == 1) {
+      width = number(toks[0]);
+      have_width = true;
+    } else if (key == "HEIGHT" && toks.size() == 1) {
+      height = number(toks[0]);
+    } else if (key == "POINTS" && toks.size() == 1) {
+      points = number(toks[0]);
+      have_points = true;
+    } else if (key == "DATA" && toks.size() == 1) {
+      data = toks[0];
+    } else {
+      fail("unexpected '" + line.substr(0, 40) + "'");
+    }
+  }
+  if (data.empty()) throw InputError(path + ": not a valid PCD file (no DATA line)");
+  if (data != "ascii" && data != "binary" && data != "binary_compressed") fail("unknown DATA '" + data + "'");
+  if (fields.empty()) fail("no FIELDS");
+  if (sizes.size() != fields.size() || types.size() != fields.size()) fail("FIELDS, SIZE and TYPE differ in length");
+  if (counts.empty()) counts.assign(fields.size(), 1);
+  if (counts.size() != fields.size()) fail("FIELDS and COUNT differ in length");
+  if (!have_width) fail("no WIDTH");
+  if (!have_points) points = width * height;
+  if (points != width * height) fail("POINTS is not WIDTH x HEIGHT");
+  uint64_t point_size = 0;
+  for (size_t i = 0; i < fields.size(); ++i) point_size += uint64_t(sizes[i]) * counts[i];
+  const uint64_t body = static_cast<uint64_t>(in.tellg());
+  if (data == "binary") {
+    if (file_size < body + points * point_size) {
+      throw InputError(path + ": PCD data is truncated: " + std::to_string(points) + " points of " +
+                       std::to_string(point_size) + " bytes need " + std::to_string(body + points * point_size) +
+                       " bytes, the file has " + std::to_string(file_size));
+    }
+  } else if (data == "binary_compressed") {
+    uint32_t sizes2[2] = {0, 0};
+    in.read(reinterpret_cast<char*>(sizes2), 8);
+    if (!in || file_size < body + 8 + sizes2[0]) {
+      throw InputError(path + ": PCD compressed data is truncated (at byte offset " + std::to_string(body) + ")");
+    }
+    if (uint64_t(sizes2[1]) != points * point_size) {
+      throw InputError(path + ": PCD compressed data does not match the header (at byte offset " +
+                       std::to_string(body) + ")");
+    }
+  }
+}
+
 }  // namespace
 
 Cloud ReadPcd(const std::string& path) {
   std::error_code ec;
   if (!std::filesystem::is_regular_file(path, ec)) throw InputError(path + ": file not found");
   if (std::filesystem::file_size(path, ec) == 0) throw InputError(path + ": file is empty");
+  CheckPcdFile(path);
   pcl::PCLPointCloud2 blob;
   pcl::PCDReader reader;
   int result = -1;
