@@ -34,7 +34,8 @@ struct RansacKabschResult {
   double rmse_m = 0;
   int iterations = 0;
   // Predicted 1-sigma uncertainty of the fit from the inliers' spread and residuals (per-axis noise
-  // estimated from the RMSE): worst-axis rotation, and translation at the source frame's origin.
+  // at the 95 % upper bound of its estimate from the residuals): worst-axis rotation, and
+  // translation at the source frame's origin.
   double rotation_sigma_deg = 0;
   double translation_sigma_m = 0;
 };

@@ -104,8 +104,16 @@ void FitUncertainty(const std::vector<Vec3>& source, const std::vector<Vec3>& ta
     ss += (x - target[i]).squaredNorm();
   }
   c /= double(n);
+  // The noise level from the residuals, taken at its 95 % upper confidence bound: a handful of
+  // inliers estimates it poorly, and the bound must not be optimistic. chi^2 quantile by
+  // Wilson-Hilferty.
   const double dof = 3.0 * double(n) - 6.0;
-  const double sigma2 = dof > 0 ? ss / dof : 0.0;
+  double sigma2 = 0;
+  if (dof > 0) {
+    const double z = -1.6449, h = 2.0 / (9.0 * dof);
+    const double chi2_lo = dof * std::pow(std::max(1e-3, 1.0 - h + z * std::sqrt(h)), 3);
+    sigma2 = ss / chi2_lo;
+  }
   Mat3 A = Mat3::Zero();
   for (int i : idx) {
     const Vec3 q = R * source[i] + t - c;

@@ -6,7 +6,7 @@
 //
 // Run (Release build; the peer needs Debian's python3-open3d and takes ~15 s a pair, one thread):
 //   ninja -C build bench_coarse
-//   build/bench/bench_coarse [--data DIR] [--limit N_PER_BIN] [--threads N]
+//   build/bench/bench_coarse [--data DIR] [--limit N_PER_BIN] [--threads N] [--hessian H] [--ratio R]
 //                            [--peer-full | --peer-csv FILE | --no-peer] [--csv OUT.csv]
 // DIR defaults to ../shared/data/7scenes-redkitchen beside the repository. The peer runs after our
 // pairs, on the same pairs: by default only its coarse step (the `coarse` function of
@@ -299,6 +299,7 @@ int main(int argc, char** argv) {
   std::string peer_csv, out_csv;
   bool run_peer = true, peer_full = false;
   int limit = 0, threads = 0;
+  double hessian = 0, ratio = 0;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&]() -> std::string {
@@ -314,9 +315,12 @@ int main(int argc, char** argv) {
     else if (a == "--peer-csv") peer_csv = next();
     else if (a == "--no-peer") run_peer = false;
     else if (a == "--peer-full") peer_full = true;
+    else if (a == "--hessian") hessian = std::atof(next().c_str());
+    else if (a == "--ratio") ratio = std::atof(next().c_str());
     else if (a == "--csv") out_csv = next();
     else {
-      std::cerr << "usage: bench_coarse [--data DIR] [--limit N] [--threads N] [--peer-full | --peer-csv FILE | --no-peer] "
+      std::cerr << "usage: bench_coarse [--data DIR] [--limit N] [--threads N] [--hessian H] [--ratio R] "
+                   "[--peer-full | --peer-csv FILE | --no-peer] "
                    "[--csv OUT]\n";
       return 2;
     }
@@ -326,6 +330,8 @@ int main(int argc, char** argv) {
     CoarseOptions options;
     options.surf.threads = threads;
     options.match.threads = threads;
+    if (hessian > 0) options.surf.hessian_threshold = hessian;
+    if (ratio > 0) options.match.ratio = ratio;
     std::printf("bench_coarse: %zu pairs from %s; ours: SURF hessian %.0f, ratio %.2f, RANSAC %.0f cm, min inliers %d\n",
                 pairs.size(), dir.c_str(), options.surf.hessian_threshold, options.match.ratio,
                 options.ransac.inlier_threshold_m * 100, options.ransac.min_inliers);
