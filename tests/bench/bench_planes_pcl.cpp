@@ -26,6 +26,8 @@
 #include <string>
 #include <vector>
 
+#include <sys/resource.h>
+
 #include "core/io/cloud_io.h"
 #include "core/registration/planes.h"
 
@@ -35,6 +37,13 @@ namespace {
 
 double Now() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+// Process CPU time (user + system): on a shared machine it shows the work done, free of waiting.
+double Cpu() {
+  rusage u;
+  getrusage(RUSAGE_SELF, &u);
+  return u.ru_utime.tv_sec + 1e-6 * u.ru_utime.tv_usec + u.ru_stime.tv_sec + 1e-6 * u.ru_stime.tv_usec;
 }
 
 double Median(std::vector<double> v) {
@@ -117,12 +126,13 @@ int main(int argc, char** argv) {
               file.empty() ? "synthetic station" : file.c_str(), cloud.size(), opt.voxel_m, opt.distance_threshold_m,
               opt.max_iterations, threads);
 
-  std::vector<double> ours;
+  std::vector<double> ours, ours_cpu;
   std::vector<Plane> planes;
   for (int r = 0; r < repeat; ++r) {
-    const double t0 = Now();
+    const double t0 = Now(), c0 = Cpu();
     planes = ExtractPlanes(cloud, Eigen::Vector3d::Zero(), opt);
     ours.push_back(Now() - t0);
+    ours_cpu.push_back(Cpu() - c0);
   }
   size_t inl = 0;
   for (const Plane& p : planes) inl += p.inliers.size();
@@ -136,11 +146,12 @@ int main(int argc, char** argv) {
   full->resize(cloud.size());
   for (size_t i = 0; i < cloud.size(); ++i)
     (*full)[i] = pcl::PointXYZ(cloud.positions[i].x(), cloud.positions[i].y(), cloud.positions[i].z());
-  std::vector<double> pcl_voxel, pcl_sac;
+  std::vector<double> pcl_voxel, pcl_sac, pcl_cpu;
   size_t pcl_planes = 0, pcl_inliers = 0, voxels = 0;
   const size_t want = std::max<size_t>(1, planes.size());
   for (int r = 0; r < repeat; ++r) {
     double t0 = Now();
+    const double c0 = Cpu();
     pcl::PointCloud<pcl::PointXYZ>::Ptr vox(new pcl::PointCloud<pcl::PointXYZ>);
     pcl::VoxelGrid<pcl::PointXYZ> vg;
     vg.setInputCloud(full);
@@ -175,16 +186,31 @@ int main(int argc, char** argv) {
       rest = next;
     }
     pcl_sac.push_back(Now() - t0);
+    pcl_cpu.push_back(Cpu() - c0);
   }
   const double to = Median(ours), tv = Median(pcl_voxel), ts = Median(pcl_sac);
   std::printf("PCL: %zu voxels, %zu planes (%zu voxel inliers), no patches / normals / full-cloud inliers\n", voxels,
               pcl_planes, pcl_inliers);
-  std::printf("\n%-44s %10s\n", "time (median of runs)", "seconds");
-  std::printf("%-44s %10.3f\n", "ours: ExtractPlanes, everything", to);
+  const double co = Median(ours_cpu), cp = Median(pcl_cpu);
+  std::printf("\n%-44s %10s %10s\n", "time (median of runs)", "wall s", "CPU s");
+  std::printf("%-44s %10.3f %10.3f\n", "ours: ExtractPlanes, everything", to, co);
   std::printf("%-44s %10.3f\n", "PCL: VoxelGrid", tv);
   std::printf("%-44s %10.3f\n", "PCL: SACSegmentation loop", ts);
-  std::printf("%-44s %10.3f\n", "PCL: total", tv + ts);
-  std::printf("ratio ours / PCL total: %.2f  (target: ours under 1 s for 1 M points on 2 cores: %s)\n", to / (tv + ts),
-              to < 1.0 ? "met" : "NOT met");
+  std::printf("%-44s %10.3f %10.3f\n", "PCL: total", tv + ts, cp);
+  std::printf("ratio ours / PCL total: wall %.3f, CPU %.3f\n", to / (tv + ts), co / cp);
+  std::printf("target, 1 M points under 1 s wall on 2 cores: %s (load average now %s)\n", to < 1.0 ? "met" : "NOT met",
+              [] {
+                static char buf[64] = "?";
+                if (FILE* f = std::fopen("/proc/loadavg", "r")) {
+                  if (!std::fgets(buf, sizeof(buf), f)) buf[0] = 0;
+                  std::fclose(f);
+                  for (char* c = buf; *c; ++c)
+                    if (*c == ' ') {
+                      *c = 0;
+                      break;
+                    }
+                }
+                return buf;
+              }());
   return 0;
 }
