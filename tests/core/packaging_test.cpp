@@ -5,6 +5,7 @@
 
 #include <array>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -320,6 +321,25 @@ TEST(Package, DebDeclaresLinkedLibrariesInstallsAndRunsFromScratchRoot) {
   const std::string reference = BuildTreeRegistration(scratch);
   ASSERT_FALSE(reference.empty()) << "the build's own registration of its sample wrote no result";
   CheckInstalledTree(root / "usr", workdir, /*run_registration=*/true, reference);
+#if STATIONREG_PACKAGE_HAS_UI
+  {
+    // The installed window opens the installed sample: VTK, GLFW and GL come from the declared packages.
+    // Under the caller's X display, or a private Xvfb as on CI.
+    const fs::path png = workdir / "window.png";
+    const fs::path script = workdir / "window.txt";
+    std::ofstream(script) << "frames 2\nscreenshot " << png.string() << "\nquit\n";
+    const char* display = std::getenv("DISPLAY");
+    const std::string x = (display && *display) ? "" : "xvfb-run -a -s '-screen 0 1280x800x24' ";
+    const fs::path exe = root / "usr" / "bin" / "stationreg";
+    const fs::path sample = root / "usr" / "share" / "stationreg" / "sample" / "site.stationreg.json";
+    ASSERT_EQ(Shell("cd " + Quote(workdir.string()) + " && " + x + Quote(exe.string()) + " gui " +
+                        Quote(sample.string()) + " --script " + Quote(script.string()) + " --width 800 --height 600",
+                    &out),
+              0)
+        << out;
+    EXPECT_EQ(PngSize(png), std::make_pair(800, 600)) << out;
+  }
+#endif
   if (!::testing::Test::HasFailure()) fs::remove_all(scratch);  // kept for a look when something failed
 }
 
