@@ -269,10 +269,11 @@ std::string GraphSvg(const Project& project, const ProjectResult& result) {
       << Esc(project.stations[i].id + ": " + status) << "</title></circle><text x='" << F(p.x() + 12, 1) << "' y='"
       << F(p.y() + 16, 1) << "' font-weight='bold'>" << Esc(project.stations[i].id) << "</text>";
   }
-  s << "<text x='8' y='" << H - 8 << "' fill='#555'>"
+  s << "<text x='8' y='" << H - 24 << "' fill='#555'>"
     << (all && n > 1 ? "stations at their registered positions, seen from above (world x right, y up)"
                      : "stations on a circle (not all registered)")
-    << "; pairs: green ok, red failed, orange flagged by the loop check</text></svg>";
+    << "</text><text x='8' y='" << H - 8 << "' fill='#555'>pairs: green ok, red failed, orange flagged by the "
+       "loop check</text></svg>";
   return s.str();
 }
 
@@ -430,7 +431,11 @@ std::string ReportHtml(const Session& session, const ProjectResult& result, cons
   for (const PairResult& p : result.pairs) {
     h << "<tr><td><a href='#pair-" << Esc(p.target + "-" + p.source) << "'>" << Esc(p.target) << " &larr; "
       << Esc(p.source) << "</a></td><td class='" << (p.ok ? "ok'>ok" : "failed'>failed") << "</td><td>"
-      << Esc(p.coarse_method) << "</td><td>" << (p.coarse ? std::to_string(p.coarse->inliers) : "-") << "</td><td>"
+      << Esc(p.coarse_method) << "</td><td>"
+      << (p.coarse ? (p.coarse_method == "photos" ? std::to_string(p.coarse->inliers)
+                                                   : "(" + std::to_string(p.coarse->inliers) + ", not used)")
+                   : "-")
+      << "</td><td>"
       << (p.fine ? std::to_string(p.fine->used_plane_pairs) : "-") << "</td><td>"
       << (p.fine && p.fine->success ? F(p.fine->rmse_m * 1000, 1) : "-") << "</td><td>"
       << (p.overlap >= 0 ? F(100 * p.overlap, 0) + "%" : "-") << "</td><td>"
