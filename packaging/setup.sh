@@ -13,7 +13,8 @@ jobs="$(nproc 2>/dev/null || echo 2)"
 PACKAGES=(build-essential cmake ninja-build pkg-config ccache git
   libeigen3-dev libopencv-dev libpcl-dev libvtk9-dev libglfw3-dev libimgui-dev
   nlohmann-json3-dev libgtest-dev libgmock-dev libceres-dev
-  xvfb xauth mesa-utils libgl1-mesa-dri)
+  xvfb xauth mesa-utils libgl1-mesa-dri
+  python3-open3d)  # python3-open3d: the peer that tests/bench/bench_coarse runs side by side
 
 deps() {
   local missing=()
