@@ -15,7 +15,7 @@ set(STATIONREG_SAMPLE_PROJECT ${PROJECT_BINARY_DIR}/sample/site.stationreg.json)
 add_custom_command(
   OUTPUT ${STATIONREG_SAMPLE_PROJECT}
   COMMAND $<TARGET_FILE:stationreg> simulate --out ${PROJECT_BINARY_DIR}/sample --stations 3 --seed 2024
-          --points-per-station 200000 --photos 4 --width 1024 --height 768 --quiet
+          --points-per-station 300000 --photos 4 --width 1024 --height 768 --quiet
   DEPENDS ${STATIONREG_SIM_SOURCES} ${CMAKE_CURRENT_SOURCE_DIR}/cmd_simulate.cpp
   COMMENT "Simulating the sample project (3 stations) into ${PROJECT_BINARY_DIR}/sample"
   VERBATIM)

@@ -524,7 +524,7 @@ Eigen::Vector3d SkyRadiance(const Site& site, const Eigen::Vector3d& dir) {
   Vec3 c = Mix(Vec3(0.70, 0.76, 0.85), Vec3(0.22, 0.36, 0.72), std::sqrt(e));
   if (e > 0.03) {
     const double px = dir.x() / e * 0.5, py = dir.y() / e * 0.5;
-    const double cloud = SmoothStep(0.05, 0.45, Fbm(site.seed + 991, px, py, 1.5, 5, 0.0));
+    const double cloud = SmoothStep(0.05, 0.45, Fbm(site.seed + 991, px, py, 1.5, 4, 0.0));
     c = Mix(c, Vec3(0.85, 0.86, 0.88), 0.8 * cloud * SmoothStep(0.03, 0.2, e));
   }
   return c;
