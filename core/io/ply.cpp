@@ -578,7 +578,8 @@ Cloud ReadBinary(const std::string& path, const Header& h, const uint8_t* data, 
     return c;
   }
   // Vertices with list properties: walk item by item.
-  c.Reserve(v.count, f.color(), f.intensity >= 0, f.normal());
+  // A corrupt count must not allocate more than the file could hold.
+  c.Reserve(std::min(v.count, size / 2 + 1), f.color(), f.intensity >= 0, f.normal());
   std::vector<size_t> offs(v.props.size());
   for (size_t i = 0; i < v.count; ++i) {
     const size_t s = VariableItemSize(v, data + pos, end, swap);
@@ -679,7 +680,8 @@ Cloud ReadAscii(const std::string& path, const Header& h, const uint8_t* data, s
   const Element& v = h.elements[vertex_el];
   const Fields f = FindFields(v);
   Cloud c;
-  c.Reserve(v.count, f.color(), f.intensity >= 0, f.normal());
+  // A corrupt count must not allocate more than the file could hold.
+  c.Reserve(std::min(v.count, size / 2 + 1), f.color(), f.intensity >= 0, f.normal());
   std::vector<double> vals(v.props.size());
   for (size_t i = 0; i < v.count; ++i) {
     for (size_t k = 0; k < v.props.size(); ++k) {

@@ -226,6 +226,19 @@ TEST(Ply, BadHeadersAreClearErrors) {
   EXPECT_NE(missing.find("not found"), std::string::npos) << missing;
 }
 
+TEST(Ply, HugeVertexCountInACorruptHeaderIsTruncationNotACrash) {
+  const std::string dir = test::ScratchDir("ply_huge");
+  const std::string head = "element vertex 999999999999999\nproperty float x\nproperty float y\nproperty float z\nend_header\n";
+  WriteText(dir + "/a.ply", "ply\nformat ascii 1.0\n" + head + "1 2 3\n");
+  EXPECT_NE(ErrorOf(dir + "/a.ply").find("truncated"), std::string::npos);
+  WriteText(dir + "/b.ply", "ply\nformat binary_little_endian 1.0\n" + head + std::string(24, '\0'));
+  EXPECT_NE(ErrorOf(dir + "/b.ply").find("truncated"), std::string::npos);
+  WriteText(dir + "/c.ply", "ply\nformat binary_little_endian 1.0\nelement vertex 999999999999999\n"
+                            "property list uchar float w\nproperty float x\nproperty float y\nproperty float z\nend_header\n" +
+                                std::string(24, '\0'));
+  EXPECT_NE(ErrorOf(dir + "/c.ply").find("truncated"), std::string::npos);
+}
+
 TEST(Ply, WindowsLineEndingsInHeaderAndData) {
   const std::string dir = test::ScratchDir("ply_crlf");
   WriteText(dir + "/w.ply",

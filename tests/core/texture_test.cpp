@@ -233,6 +233,21 @@ TEST(Texture, PointsNoImageSeesKeepTheirColour) {
   }
 }
 
+TEST(Texture, EmptyCloudAndStationWithoutImages) {
+  Scene s = MakeScene();
+  s.station.cloud = Cloud();
+  TextureMaps maps = ColourStation(s.project, s.station);
+  EXPECT_EQ(maps.coloured_points, 0u);
+  EXPECT_EQ(maps.visible_points, std::vector<size_t>{0});
+  Scene t = MakeScene();
+  t.station.images.clear();
+  maps = ColourStation(t.project, t.station);
+  EXPECT_TRUE(maps.image_maps.empty());
+  EXPECT_EQ(maps.coloured_points, 0u);
+  ASSERT_EQ(t.station.cloud.colors.size(), t.station.cloud.size());
+  EXPECT_EQ(t.station.cloud.colors[0], (Rgb{128, 128, 128}));
+}
+
 TEST(Texture, OptionsCheckRejectsBadValues) {
   TextureOptions o;
   EXPECT_NO_THROW(o.Check());
