@@ -15,7 +15,12 @@ function(stationreg_add_tests dir label)
       STATIONREG_TEST_DATA="${STATIONREG_TEST_DATA}"
       STATIONREG_SHARED_DATA="${STATIONREG_SHARED_DATA}"
       STATIONREG_BINARY="$<TARGET_FILE:stationreg>")
-    gtest_discover_tests(${name} PROPERTIES LABELS ${label} DISCOVERY_TIMEOUT 60)
+    set(extra_properties)
+    if(name STREQUAL "packaging_test")
+      # Both package tests run cpack in the same build tree.
+      set(extra_properties RESOURCE_LOCK cpack)
+    endif()
+    gtest_discover_tests(${name} PROPERTIES LABELS ${label} ${extra_properties} DISCOVERY_TIMEOUT 60)
   endforeach()
 endfunction()
 
