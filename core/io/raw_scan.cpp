@@ -28,7 +28,7 @@ Cloud ReadRawLineScan(const std::string& path, const HybridScanner& scanner) {
     }
   };
   io_detail::ForEachLine(text, [&](std::string_view line, size_t line_no) {
-    const std::string where = path + ": line " + std::to_string(line_no);
+    auto where = [&] { return path + ": line " + std::to_string(line_no); };
     std::string_view trimmed = line;
     while (!trimmed.empty() && (trimmed.front() == ' ' || trimmed.front() == '\t')) trimmed.remove_prefix(1);
     if (trimmed.empty() || trimmed.front() == '#') return true;
@@ -43,7 +43,7 @@ Cloud ReadRawLineScan(const std::string& path, const HybridScanner& scanner) {
       const bool base = names.size() >= 4 && names[0] == "line" && names[1] == "theta1" && names[2] == "theta3" &&
                         names[3] == "r4";
       if (!base || names.size() > 5 || (names.size() == 5 && names[4] != "intensity")) {
-        throw InputError(where + ": expected the header 'line,theta1,theta3,r4[,intensity]'");
+        throw InputError(where() + ": expected the header 'line,theta1,theta3,r4[,intensity]'");
       }
       with_intensity = names.size() == 5;
       header_seen = true;
@@ -52,22 +52,22 @@ Cloud ReadRawLineScan(const std::string& path, const HybridScanner& scanner) {
     }
     const size_t want = with_intensity ? 5 : 4;
     if (tok.size() != want) {
-      throw InputError(where + ": expected " + std::to_string(want) + " comma-separated values, found " +
+      throw InputError(where() + ": expected " + std::to_string(want) + " comma-separated values, found " +
                        std::to_string(tok.size()));
     }
     double v[5];
     static const char* kNames[] = {"line", "theta1", "theta3", "r4", "intensity"};
     for (size_t k = 0; k < want; ++k) {
       if (!io_detail::ParseDouble(tok[k], &v[k])) {
-        throw InputError(where + ": " + kNames[k] + " '" + std::string(tok[k]) + "' is not a number");
+        throw InputError(where() + ": " + kNames[k] + " '" + std::string(tok[k]) + "' is not a number");
       }
     }
     if (!(v[0] >= 0) || v[0] != std::floor(v[0]) || v[0] >= double(scanner.lines.size())) {
-      throw InputError(where + ": line '" + std::string(tok[0]) + "' is not a line of scanner '" + scanner.id +
+      throw InputError(where() + ": line '" + std::string(tok[0]) + "' is not a line of scanner '" + scanner.id +
                        "' (it has " + std::to_string(scanner.lines.size()) + ")");
     }
     if (!std::isfinite(v[1]) || !std::isfinite(v[2])) {
-      throw InputError(where + ": theta1 and theta3 must be finite");
+      throw InputError(where() + ": theta1 and theta3 must be finite");
     }
     // No return from the line scanner.
     if (!(v[3] > 0) || !std::isfinite(v[3])) return true;

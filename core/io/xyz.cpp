@@ -29,22 +29,22 @@ Cloud ReadXyz(const std::string& path) {
       i = j;
     }
     if (tok.empty()) return true;
-    const std::string where = path + ": line " + std::to_string(line_no);
+    auto where = [&] { return path + ": line " + std::to_string(line_no); };
     const int n = static_cast<int>(tok.size());
     if (columns < 0) {
       if (n != 3 && n != 4 && n != 6 && n != 7) {
-        throw InputError(where + ": expected 'x y z [r g b]' (3, 4, 6 or 7 columns), found " + std::to_string(n));
+        throw InputError(where() + ": expected 'x y z [r g b]' (3, 4, 6 or 7 columns), found " + std::to_string(n));
       }
       columns = n;
       c.Reserve(text.size() / 24, n >= 6, n == 4 || n == 7, false);
     } else if (n != columns) {
-      throw InputError(where + ": has " + std::to_string(n) + " columns but the first data line has " +
+      throw InputError(where() + ": has " + std::to_string(n) + " columns but the first data line has " +
                        std::to_string(columns));
     }
     double v[7];
     for (int k = 0; k < n; ++k) {
       if (!io_detail::ParseDouble(tok[k], &v[k])) {
-        throw InputError(where + ": '" + std::string(tok[k]) + "' is not a number (column " + std::to_string(k + 1) + ")");
+        throw InputError(where() + ": '" + std::string(tok[k]) + "' is not a number (column " + std::to_string(k + 1) + ")");
       }
     }
     c.positions.emplace_back(float(v[0]), float(v[1]), float(v[2]));
@@ -53,7 +53,7 @@ Cloud ReadXyz(const std::string& path) {
       for (int k = 0; k < 3; ++k) {
         const double x = v[3 + k];
         if (!(x >= 0 && x <= 255)) {
-          throw InputError(where + ": colour value '" + std::string(tok[3 + k]) + "' is outside 0-255");
+          throw InputError(where() + ": colour value '" + std::string(tok[3 + k]) + "' is outside 0-255");
         }
         rgb[k] = static_cast<uint8_t>(std::lround(x));
       }
