@@ -1183,7 +1183,9 @@ void App::Draw3DView() {
       return false;
     };
     for (int k = 0; k < int(pairs.size()); ++k) {
-      if (!pairs[k].used && k != model_.selected_plane_pair) continue;
+      const auto& cp = fr->fine->corner_pairs;
+      const bool corner_pair = k == cp[0] || k == cp[1] || k == cp[2];
+      if (!corner_pair && k != model_.selected_plane_pair) continue;
       Vec3 c;
       double x, y;
       const auto col = PaletteColour(k);
@@ -1627,9 +1629,10 @@ bool App::ExecuteScriptCommand(const ScriptCommand& c) {
     const int i = model_.Find(c.args[0]);
     if (i < 0) throw InputError("no station '" + c.args[0] + "'");
     const auto& v = model_.stations()[i];
-    if (v.status != c.args[1]) {
+    const std::string want = c.args.size() > 2 ? c.args[1] + " " + c.args[2] : c.args[1];
+    if (v.status != want) {
       ScriptFail(opt_.script + ":" + std::to_string(c.line) + ": station " + v.id + " is '" + v.status + "', expected '" +
-                     c.args[1] + "'" + (v.reason.empty() ? "" : " (" + v.reason + ")"),
+                     want + "'" + (v.reason.empty() ? "" : " (" + v.reason + ")"),
                  3);
     }
   } else if (n == "quit") {

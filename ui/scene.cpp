@@ -633,6 +633,8 @@ void Scene::ApplyCamera(CameraPreset preset) {
       break;
   }
   d.renderer->ResetCamera();
+  // ResetCamera fits the bounding sphere; the box's corners are rarely all in view, so come closer.
+  cam->Zoom(1.5);
   d.renderer->ResetCameraClippingRange();
   // A jump, not a motion: the next frame draws everything.
   d.camera_mtime_rendered = cam->GetMTime();

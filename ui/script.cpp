@@ -25,7 +25,7 @@ const std::map<std::string, Spec>& Specs() {
       {"highlight-match", {1, 1}}, {"inliers-only", {1, 1}},  {"visible", {2, 2}},
       {"undo", {0, 0}},          {"redo", {0, 0}},            {"orbit", {1, 2}},
       {"frames", {1, 1}},        {"screenshot", {1, 1}},      {"export", {1, 1}},
-      {"save", {1, 1}},          {"quit", {0, 0}},            {"expect-status", {2, 2}},
+      {"save", {1, 1}},          {"quit", {0, 0}},            {"expect-status", {2, 3}},
   };
   return specs;
 }

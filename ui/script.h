@@ -11,7 +11,8 @@
 //   inliers-only on|off          visible STATION on|off         undo        redo
 //   orbit DEGREES [FRAMES]       frames N                       screenshot FILE.png
 //   export FILE                  save FILE                      quit
-//   expect-status STATION STATUS (ends with exit code 3 when the station's status differs)
+//   expect-status STATION STATUS (STATUS may be two words, e.g. `not registered`; a different
+//   status ends the program with exit code 3)
 #include <string>
 #include <vector>
 
