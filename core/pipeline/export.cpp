@@ -276,30 +276,29 @@ class LasWriter : public Writer {
   Vec3 offset_, lo_, hi_;
 };
 
-// Open-addressing map from voxel key to the best point so far (closest to its scanner).
+// Open-addressing map from voxel key to the best point so far (closest to its scanner): 16 bytes a
+// voxel; points are numbered across all stations (station offset + index).
 class VoxelWinners {
  public:
   struct Slot {
     uint64_t key;
     float dist;
     uint32_t point;
-    uint16_t station;
   };
   static constexpr uint64_t kEmpty = ~uint64_t(0);
 
-  void Offer(uint64_t key, float dist, uint16_t station, uint32_t point) {
-    if ((size_ + 1) * 10 > slots_.size() * 7) Grow();
+  void Offer(uint64_t key, float dist, uint32_t point) {
+    if ((size_ + 1) * 4 > slots_.size() * 3) Grow();
     size_t i = Hash(key) & (slots_.size() - 1);
     while (true) {
       Slot& s = slots_[i];
       if (s.key == kEmpty) {
-        s = {key, dist, point, station};
+        s = {key, dist, point};
         ++size_;
         return;
       }
       if (s.key == key) {
-        if (dist < s.dist || (dist == s.dist && (station < s.station || (station == s.station && point < s.point))))
-          s = {key, dist, point, station};
+        if (dist < s.dist || (dist == s.dist && point < s.point)) s = {key, dist, point};
         return;
       }
       i = (i + 1) & (slots_.size() - 1);
@@ -307,7 +306,10 @@ class VoxelWinners {
   }
   size_t size() const { return size_; }
   const std::vector<Slot>& slots() const { return slots_; }
-  void Clear() { std::vector<Slot>().swap(slots_); size_ = 0; }
+  void Clear() {
+    std::vector<Slot>().swap(slots_);
+    size_ = 0;
+  }
 
  private:
   static uint64_t Hash(uint64_t k) {
@@ -321,10 +323,10 @@ class VoxelWinners {
   void Grow() {
     std::vector<Slot> old;
     old.swap(slots_);
-    slots_.assign(old.empty() ? 1 << 16 : old.size() * 2, Slot{kEmpty, 0, 0, 0});
+    slots_.assign(old.empty() ? 1 << 16 : old.size() * 2, Slot{kEmpty, 0, 0});
     size_ = 0;
     for (const Slot& s : old)
-      if (s.key != kEmpty) Offer(s.key, s.dist, s.station, s.point);
+      if (s.key != kEmpty) Offer(s.key, s.dist, s.point);
   }
   std::vector<Slot> slots_;
   size_t size_ = 0;
@@ -427,6 +429,7 @@ ExportStats ExportStations(const std::vector<ExportStation>& stations, const Sta
   std::vector<std::vector<bool>> keep(n_st);
   if (dedup) {
     VoxelWinners winners;
+    std::vector<uint64_t> offset(n_st + 1, 0);
     for (size_t s = 0; s < n_st; ++s) {
       ReportProgress(job, s / (passes * n_st), "export: voxels of " + stations[s].id);
       Cloud c = loader(stations[s].index, false);
@@ -437,12 +440,18 @@ ExportStats ExportStations(const std::vector<ExportStation>& stations, const Sta
       for (size_t i = 0; i < c.size(); ++i) {
         const Vec3 p = c.positions[i].cast<double>();
         const float d = static_cast<float>((p - stations[s].origin).norm());
-        winners.Offer(VoxelKey(R * p + t, options.voxel_m), d, static_cast<uint16_t>(s), static_cast<uint32_t>(i));
+        winners.Offer(VoxelKey(R * p + t, options.voxel_m), d, static_cast<uint32_t>(offset[s] + i));
       }
-      if (c.size() > std::numeric_limits<uint32_t>::max()) throw InputError(stations[s].id + ": cloud too large");
+      offset[s + 1] = offset[s] + c.size();
+      if (offset[s + 1] > std::numeric_limits<uint32_t>::max())
+        throw InputError("export --voxel: more than 4294967295 points in all; export without --voxel");
     }
-    for (const auto& slot : winners.slots())
-      if (slot.key != VoxelWinners::kEmpty) keep[slot.station][slot.point] = true;
+    for (const auto& slot : winners.slots()) {
+      if (slot.key == VoxelWinners::kEmpty) continue;
+      const size_t s = static_cast<size_t>(std::upper_bound(offset.begin(), offset.end(), uint64_t(slot.point)) -
+                                           offset.begin()) - 1;
+      keep[s][slot.point - offset[s]] = true;
+    }
     winners.Clear();
   }
 
