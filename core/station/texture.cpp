@@ -58,6 +58,12 @@ struct Projection {
   int32_t pix;
 };
 
+// A projected point in row order, with its index, so the row passes read memory sequentially.
+struct RowPoint {
+  Projection p;
+  uint32_t index;
+};
+
 inline Rgb SampleBilinear(const cv::Mat& img, float u, float v) {
   const int w = img.cols, h = img.rows;
   const float uc = std::min(std::max(u, 0.0f), float(w - 1));
@@ -185,7 +191,7 @@ TextureMaps ColourStation(const Project& project, Station& station, const Textur
   const bool has_normals = cloud.HasNormals();
   const float inf = std::numeric_limits<float>::infinity();
   // Work buffers reused across images.
-  std::vector<uint32_t> order;
+  std::vector<RowPoint> order;
   std::vector<float> best_d2;
   std::vector<uint8_t> visible(n, 0);
   std::vector<Rgb> candidate(n);
@@ -257,7 +263,7 @@ TextureMaps ColourStation(const Project& project, Station& station, const Textur
       std::vector<uint32_t>& next = chunk_start[ci];
       for (size_t i = chunks.begin(ci); i < chunks.end(ci); ++i) {
         const int32_t pix = proj[i].pix;
-        if (pix >= 0) order[next[pix / W]++] = static_cast<uint32_t>(i);
+        if (pix >= 0) order[next[pix / W]++] = RowPoint{proj[i], static_cast<uint32_t>(i)};
       }
     });
     // Bands of rows holding similar numbers of points, one task each.
@@ -279,7 +285,7 @@ TextureMaps ColourStation(const Project& project, Station& station, const Textur
       if (y0 >= y1) return;
       const uint32_t first = row_begin[std::max(0, y0 - splat)], last = row_begin[std::min(H, y1 + splat)];
       for (uint32_t o = first; o < last; ++o) {
-        const Projection& pr = proj[order[o]];
+        const Projection& pr = order[o].p;
         const int py = pr.pix / W, px = pr.pix - py * W;
         const int ya = std::max(y0, py - splat), yb = std::min(y1 - 1, py + splat);
         const int xa = std::max(0, px - splat), xb = std::min(W - 1, px + splat);
@@ -300,8 +306,8 @@ TextureMaps ColourStation(const Project& project, Station& station, const Textur
     ParallelTasks(bands, threads, [&](int b) {
       size_t count = 0;
       for (uint32_t o = row_begin[band_y[b]]; o < row_begin[band_y[b + 1]]; ++o) {
-        const uint32_t i = order[o];
-        const Projection& pr = proj[i];
+        const uint32_t i = order[o].index;
+        const Projection& pr = order[o].p;
         const float front = zbuf[pr.pix];
         if (pr.z > front + tol_abs + tol_rel * front) continue;
         visible[i] = 1;
