@@ -380,9 +380,9 @@ int main(int argc, char** argv) {
                 "vs Open3D FPFH + RANSAC ===\n");
     std::printf("B = rot < 5 deg and trans < 10 cm; A = 2 deg and 5 cm. failed = refused with a reason; "
                 "ok-wrong = reported ok but outside B (the bad case). medians over pairs reported ok.\n");
-    std::printf("%-10s %5s | %-6s %-6s %6s %8s %7s %8s %7s | %-6s %-6s %7s %7s %7s | %s\n", "bin", "pairs",
-                "ours B", "A", "failed", "ok-wrong", "medRot", "medTr_cm", "t_s", "O3D B", "A", "medRot",
-                "medTr_cm", "t_s", "B ratio ours/O3D");
+    std::printf("%-10s %5s | %-6s %-6s %6s %8s %7s %8s %7s | %-6s %-6s %8s %7s %7s %7s | %s\n", "bin", "pairs",
+                "ours B", "A", "failed", "ok-wrong", "medRot", "medTr_cm", "t_s", "O3D B", "A", "ok-wrong",
+                "medRot", "medTr_cm", "t_s", "B ratio ours/O3D");
     std::vector<std::string> bins(std::begin(kBins), std::end(kBins));
     bins.push_back("all");
     for (const std::string& bin : bins) {
@@ -397,14 +397,15 @@ int main(int argc, char** argv) {
       const Summary s = Summarise(o), t = Summarise(q);
       char ratio[32] = "-";
       if (t.pairs && t.succ_b) std::snprintf(ratio, sizeof ratio, "%.2f", double(s.succ_b) / t.succ_b);
-      std::printf("%-10s %5d | %-6s %-6s %6d %8d %7.2f %8.1f %7.2f | %-6s %-6s %7.2f %7.1f %7.2f | %s\n",
+      std::printf("%-10s %5d | %-6s %-6s %6d %8d %7.2f %8.1f %7.2f | %-6s %-6s %8d %7.2f %7.1f %7.2f | %s\n",
                   bin.c_str(), s.pairs, Pct(s.succ_b, s.pairs).c_str(), Pct(s.succ_a, s.pairs).c_str(), s.failed,
                   s.ok_wrong, s.med_rot, s.med_trans * 100, s.med_time,
                   t.pairs ? Pct(t.succ_b, t.pairs).c_str() : "-", t.pairs ? Pct(t.succ_a, t.pairs).c_str() : "-",
-                  t.med_rot, t.med_trans * 100, t.med_time, ratio);
+                  t.ok_wrong, t.med_rot, t.med_trans * 100, t.med_time, ratio);
     }
     std::printf("(ours t_s = SURF on both photos + matching + lifting + RANSAC, clouds and colour maps built; "
-                "O3D t_s = its t_coarse_s: downsampling + normals + FPFH + RANSAC, one thread)\n");
+                "O3D t_s = its t_coarse_s: downsampling + normals + FPFH + RANSAC, one thread; Open3D always returns a "
+                "transform, so each of its misses is ok-wrong)\n");
   } catch (const std::exception& e) {
     std::cerr << "bench_coarse: " << e.what() << "\n";
     return 1;
