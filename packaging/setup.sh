@@ -4,6 +4,7 @@
 #   bash packaging/setup.sh test   install packages, build, run the whole test suite
 #   bash packaging/setup.sh deps   install the Debian packages only
 #   bash packaging/setup.sh build  install and build only
+#   bash packaging/setup.sh bench  also install the benchmarks' peers (Open3D), then build
 # Safe to run again: apt skips what is installed, the build is incremental (ccache when present).
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -14,11 +15,13 @@ PACKAGES=(build-essential cmake ninja-build pkg-config ccache git
   libeigen3-dev libopencv-dev libpcl-dev libvtk9-dev libglfw3-dev libimgui-dev
   nlohmann-json3-dev libgtest-dev libgmock-dev libceres-dev
   xvfb xauth mesa-utils libgl1-mesa-dri
-  python3-open3d)  # python3-open3d: the peer that tests/bench/bench_coarse runs side by side
+  )
+# The peers the benchmarks run side by side (Open3D, run with /usr/bin/python3); not needed to build or test.
+BENCH_PACKAGES=(python3-open3d python3-numpy)
 
 deps() {
   local missing=()
-  for p in "${PACKAGES[@]}"; do
+  for p in "$@"; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
   done
   if [ ${#missing[@]} -eq 0 ]; then
@@ -70,9 +73,10 @@ test_all() {
 }
 
 case "${1:-}" in
-  deps) deps ;;
-  build) deps; build ;;
-  run) deps; build; run ;;
-  test) deps; build; test_all ;;
-  *) echo "usage: bash packaging/setup.sh run|test|deps|build" >&2; exit 2 ;;
+  deps) deps "${PACKAGES[@]}" ;;
+  build) deps "${PACKAGES[@]}"; build ;;
+  bench) deps "${PACKAGES[@]}" "${BENCH_PACKAGES[@]}"; build ;;
+  run) deps "${PACKAGES[@]}"; build; run ;;
+  test) deps "${PACKAGES[@]}"; build; test_all ;;
+  *) echo "usage: bash packaging/setup.sh run|test|deps|build|bench" >&2; exit 2 ;;
 esac
