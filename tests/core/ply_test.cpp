@@ -136,6 +136,29 @@ TEST(Ply, ExtraPropertiesAndFaceElementsAreSkipped) {
   EXPECT_FALSE(c.HasColors());
 }
 
+TEST(Ply, BinaryVerticesAfterOtherElements) {
+  const std::string dir = test::ScratchDir("ply_after");
+  // A fixed-size element before the vertices, then one with a list (which needs a walk).
+  for (bool with_list : {false, true}) {
+    std::string bin = "ply\nformat binary_little_endian 1.0\nelement camera 2\nproperty double fov\nproperty uchar id\n";
+    if (with_list) bin += "element tag 2\nproperty list uchar uchar name\n";
+    bin += "element vertex 2\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\n"
+           "property uchar green\nproperty uchar blue\nend_header\n";
+    bin += std::string(18, '\x7f');
+    if (with_list) bin += std::string("\x02" "ab" "\x00", 4);
+    for (int i = 0; i < 2; ++i) {
+      const float xyz[3] = {float(i + 1), float(-i), 0.5f};
+      bin.append(reinterpret_cast<const char*>(xyz), 12);
+      bin += char(10 * i), bin += char(20), bin += char(30);
+    }
+    WriteText(dir + "/p.ply", bin);
+    const Cloud c = ReadPly(dir + "/p.ply");
+    ASSERT_EQ(c.size(), 2u) << with_list;
+    EXPECT_EQ(c.positions[1], Eigen::Vector3f(2, -1, 0.5f)) << with_list;
+    EXPECT_EQ(c.colors[1], (Rgb{10, 20, 30})) << with_list;
+  }
+}
+
 TEST(Ply, VertexElementWithListPropertyInBinary) {
   const std::string dir = test::ScratchDir("ply_vlist");
   std::string bin =
