@@ -329,6 +329,9 @@ Scene::Scene() : impl_(std::make_unique<Impl>()) {}
 
 Scene::~Scene() {
   if (impl_ && impl_->initialized) {
+    // The eye-dome pass owns textures on the window's context: free them while it is current.
+    impl_->renderer->SetPass(nullptr);
+    impl_->edl_pass->ReleaseGraphicsResources(impl_->window);
     impl_->renderer->RemoveAllViewProps();
     impl_->window->Finalize();
   }
