@@ -36,6 +36,8 @@ deps() {
 }
 
 build() {
+  # Paths relative to the checkout in ccache's keys, so that another clone reuses the cache.
+  export CCACHE_BASEDIR="$here"
   cmake -S "$here" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release
   cmake --build "$build" -j "$jobs"
 }
