@@ -275,6 +275,11 @@ TEST_F(CliContract, BadInputExitsTwoNamingTheFileOrStation) {
          p["stations"][1]["world_from_station"] = json::array({1, 0.5, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1});
        }},
       {"unknown_pair_station", "S9", nullptr, [](json& p) { p["pairs"] = json::array({json::array({"S1", "S9"})}); }},
+      {"newer_version", "version", nullptr, [](json& p) { p["version"] = 2; }},
+      {"duplicate_station", "duplicate station id 'S1'", nullptr, [](json& p) { p["stations"][1]["id"] = "S1"; }},
+      {"pair_with_itself", "S1", nullptr, [](json& p) { p["pairs"] = json::array({json::array({"S1", "S1"})}); }},
+      {"unknown_reference", "S7", nullptr, [](json& p) { p["reference"] = "S7"; }},
+      {"negative_focal_length", "cam0", nullptr, [](json& p) { p["cameras"]["cam0"]["fx"] = -5; }},
   };
   for (const auto& c : cases) {
     const std::string d = Copy(c.name, c.edit);
