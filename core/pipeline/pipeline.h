@@ -13,6 +13,7 @@
 #include "core/pipeline/pose_graph.h"
 #include "core/registration/coarse.h"
 #include "core/registration/fine.h"
+#include "core/registration/icp.h"
 #include "core/registration/planes.h"
 #include "core/station/station.h"
 #include "core/station/texture.h"
@@ -30,6 +31,12 @@ struct PipelineOptions {
   PlaneOptions planes;
   FineOptions fine;
   PlaneCoarseOptions plane_coarse;
+  // When the planes do not fix every direction (fine step failed, or a free direction was kept from
+  // the coarse estimate), a point-to-plane ICP on the whole clouds is tried from the best estimate;
+  // it is taken only when its normal matrix shows every direction constrained and its residual and
+  // overlap are good (IcpOptions), else the pair keeps the planes' outcome.
+  bool fine_icp = true;
+  IcpOptions icp;
   // Loop check and global adjustment over the pairs (stage coarse uses at least 5 deg / 0.25 m, the
   // accuracy a coarse step can promise).
   PoseGraphOptions pose_graph;
@@ -71,6 +78,7 @@ struct PairResult {
   std::optional<CoarseResult> coarse;
   std::optional<PlaneCoarseResult> plane_coarse;
   std::optional<FineResult> fine;
+  std::optional<IcpResult> icp;  // when the fine step ran the whole-cloud ICP
   std::optional<PoseError> evaluation;  // when both stations have ground truth
   std::optional<PoseError> coarse_evaluation;
   std::vector<std::string> notes;  // e.g. "photos failed: ...; coarse from planes"

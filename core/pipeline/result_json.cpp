@@ -63,6 +63,14 @@ json PairJson(const PairResult& p) {
     fj["axis_strength"] = {f.axis_strength[0], f.axis_strength[1], f.axis_strength[2]};
     fj["rotation_strength"] = {f.rotation_strength[0], f.rotation_strength[1], f.rotation_strength[2]};
     fj["icp_applied"] = f.icp_applied;
+    fj["method"] = f.method;
+    if (p.icp) {
+      const IcpResult& ic = *p.icp;
+      fj["icp"] = {{"success", ic.success},     {"converged", ic.converged}, {"rmse_m", ic.rmse_m},
+                   {"fitness", ic.fitness},     {"iterations", ic.iterations},
+                   {"conditioning", ic.conditioning}};
+      if (!ic.success && !ic.reason.empty()) fj["icp"]["reason"] = ic.reason;
+    }
     fj["success"] = f.success;
     if (!f.success && !f.reason.empty()) fj["reason"] = f.reason;
     if (!f.notes.empty()) fj["notes"] = f.notes;
@@ -202,6 +210,7 @@ PairResult ReadPair(const Reader& rd, const json& j, const std::string& where) {
     if (f.contains("axis_strength")) r.axis_strength = rd.Triple(f["axis_strength"], w + ".axis_strength");
     if (f.contains("rotation_strength")) r.rotation_strength = rd.Triple(f["rotation_strength"], w + ".rotation_strength");
     if (f.contains("icp_applied")) r.icp_applied = rd.Bool(f["icp_applied"], w + ".icp_applied");
+    if (f.contains("method")) r.method = rd.Str(f["method"], w + ".method");
     r.success = f.contains("success") ? rd.Bool(f["success"], w + ".success") : p.ok;
     if (f.contains("reason")) r.reason = rd.Str(f["reason"], w + ".reason");
     if (f.contains("notes")) r.notes = rd.Strings(f["notes"], w + ".notes");

@@ -234,6 +234,7 @@ void PipelineOptions::Check() const {
   coarse.Check();
   planes.Check();
   fine.Check();
+  icp.Check();
   plane_coarse.Check();
   pose_graph.Check();
   if (!(overlap_distance_m > 0)) throw InputError("pipeline: overlap_distance_m must be > 0");
@@ -388,7 +389,34 @@ PairResult Session::RegisterPair(const std::string& target, const std::string& s
   Mat4 final_T = initial;
   if (options.stage != Stage::kCoarse) {
     r.fine = FineRegister(T.cloud, dt.planes, S.cloud, ds.planes, initial, options.fine, choices,
-                          SubJob(job, 0.6, 0.9).get());
+                          SubJob(job, 0.6, 0.8).get());
+    std::string icp_note;
+    if (options.fine_icp && (!r.fine->success || r.fine->coarse_fallback_axis)) {
+      // The planes left something free: only the whole clouds' geometry may fix it, and only when
+      // the ICP's normal matrix shows that it does.
+      const Mat4 start = r.fine->success ? r.fine->target_from_source : initial;
+      r.icp = PointToPlaneIcp(T.cloud, S.cloud, start, options.icp, SubJob(job, 0.8, 0.9).get());
+      const IcpResult& ic = *r.icp;
+      std::ostringstream os;
+      os.precision(3);
+      os << "conditioning " << ic.conditioning << " (weakest: " << ic.weakest_direction << "), residual "
+         << ic.rmse_m << " m, overlap " << ic.fitness << ", " << ic.iterations << " iterations";
+      const std::string planes_said =
+          r.fine->success ? "planes left a direction free (kept from the coarse estimate)"
+                          : "planes failed (" + (r.fine->reason.empty() ? std::string("no consistent plane pairs")
+                                                                        : r.fine->reason) + ")";
+      if (ic.success) {
+        icp_note = planes_said + "; point-to-plane ICP on the full clouds fixed it, " + os.str();
+        r.fine->method = r.fine->success ? "planes+icp" : "icp";
+        r.fine->success = true;
+        r.fine->reason.clear();
+        r.fine->target_from_source = ic.target_from_source;
+      } else {
+        icp_note = planes_said + "; point-to-plane ICP on the full clouds did not fix it: " + ic.reason + "; " + os.str();
+        if (!r.fine->success) r.fine->reason += "; point-to-plane ICP on the full clouds did not fix it: " + ic.reason;
+      }
+      r.fine->notes.push_back(icp_note);
+    }
     if (!r.fine->success) {
       return fail("fine step failed: " + (r.fine->reason.empty() ? std::string("no consistent plane pairs") : r.fine->reason) +
                   "; the coarse estimate is not a result (run --stage coarse to take it as one)");

@@ -543,6 +543,7 @@ FineResult FineRegister(const Cloud& target, const std::vector<Plane>& target_pl
       return res;
     }
     res.notes.push_back("degenerate planes: " + what + " kept from the initial transform");
+    res.coarse_fallback_axis = true;
   }
   res.target_from_source = sol.T;
   res.rmse_m = PairRmse(used_ptrs, tpl, ssamp, sol.T);

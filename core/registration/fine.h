@@ -52,6 +52,12 @@ struct FineResult {
   std::array<double, 3> rotation_strength{0, 0, 0};
   std::vector<std::string> notes;  // e.g. "translation along z fixed from the coarse estimate"
   bool icp_applied = false;
+  // Set when a direction the planes left free was kept from the initial transform
+  // (allow_coarse_fallback_axis).
+  bool coarse_fallback_axis = false;
+  // How the result was obtained: "planes", "planes+icp" (a point-to-plane ICP on the whole clouds
+  // fixed what the planes left free) or "icp" (the planes gave no solve; the ICP alone did).
+  std::string method = "planes";
 };
 
 // Operator choices for the fine step (from the window): pairs to reject, pairs to force.

@@ -1,0 +1,325 @@
+// Point-to-plane ICP on whole clouds (see icp.h). Correspondences use a uniform grid whose cell is
+// the current maximum distance, so the 27 cells around a point hold every candidate.
+#include "core/registration/icp.h"
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <numeric>
+
+#include "core/common/error.h"
+#include "core/registration/plane_util.h"
+
+namespace stationreg {
+
+namespace {
+
+using Vec6 = Eigen::Matrix<double, 6, 1>;
+using Mat6 = Eigen::Matrix<double, 6, 6>;
+
+// Average of the points in each occupied voxel, in the order of the voxels' keys (deterministic).
+std::vector<Eigen::Vector3f> VoxelAverage(const Cloud& c, double voxel) {
+  struct Item {
+    int64_t x, y, z;
+    uint32_t i;
+  };
+  std::vector<Item> items;
+  items.reserve(c.size());
+  const double inv = 1.0 / voxel;
+  for (size_t i = 0; i < c.size(); ++i) {
+    const Eigen::Vector3f& p = c.positions[i];
+    if (!p.allFinite()) continue;
+    items.push_back({static_cast<int64_t>(std::floor(p.x() * inv)), static_cast<int64_t>(std::floor(p.y() * inv)),
+                     static_cast<int64_t>(std::floor(p.z() * inv)), static_cast<uint32_t>(i)});
+  }
+  std::sort(items.begin(), items.end(), [](const Item& a, const Item& b) {
+    if (a.x != b.x) return a.x < b.x;
+    if (a.y != b.y) return a.y < b.y;
+    if (a.z != b.z) return a.z < b.z;
+    return a.i < b.i;
+  });
+  std::vector<Eigen::Vector3f> out;
+  for (size_t k = 0; k < items.size();) {
+    size_t e = k;
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    while (e < items.size() && items[e].x == items[k].x && items[e].y == items[k].y && items[e].z == items[k].z) {
+      sum += c.positions[items[e].i].cast<double>();
+      ++e;
+    }
+    out.push_back((sum / static_cast<double>(e - k)).cast<float>());
+    k = e;
+  }
+  return out;
+}
+
+std::string Direction(int kind, Vec3 v) {
+  int big = 0;
+  for (int k = 1; k < 3; ++k)
+    if (std::abs(v(k)) > std::abs(v(big))) big = k;
+  if (v(big) < 0) v = -v;  // an axis has no sign; print it the same way every time
+  for (int k = 0; k < 3; ++k)
+    if (std::abs(v(k)) < 0.005) v(k) = 0;
+  char buf[96];
+  std::snprintf(buf, sizeof buf, "%s (%.2f, %.2f, %.2f)", kind == 0 ? "rotation about" : "translation along", v.x(),
+                v.y(), v.z());
+  return buf;
+}
+
+}  // namespace
+
+void IcpOptions::Check() const {
+  auto req = [](bool ok, const std::string& what) {
+    if (!ok) throw InputError("ICP options: " + what);
+  };
+  req(std::isfinite(voxel_m) && voxel_m > 0, "voxel_m must be > 0");
+  req(std::isfinite(normal_radius_m) && normal_radius_m > voxel_m, "normal_radius_m must exceed voxel_m");
+  req(max_source_points >= 100, "max_source_points must be >= 100");
+  req(std::isfinite(max_distance_end_m) && max_distance_end_m > 0, "max_distance_end_m must be > 0");
+  req(std::isfinite(max_distance_start_m) && max_distance_start_m >= max_distance_end_m,
+      "max_distance_start_m must be >= max_distance_end_m");
+  req(std::isfinite(distance_shrink) && distance_shrink > 0 && distance_shrink <= 1, "distance_shrink must be in (0, 1]");
+  req(std::isfinite(trim_fraction) && trim_fraction > 0 && trim_fraction <= 1, "trim_fraction must be in (0, 1]");
+  req(max_iterations >= 1, "max_iterations must be >= 1");
+  req(std::isfinite(convergence_rotation_deg) && convergence_rotation_deg > 0, "convergence_rotation_deg must be > 0");
+  req(std::isfinite(convergence_translation_m) && convergence_translation_m > 0, "convergence_translation_m must be > 0");
+  req(std::isfinite(min_conditioning) && min_conditioning >= 0 && min_conditioning < 1, "min_conditioning must be in [0, 1)");
+  req(std::isfinite(min_fitness) && min_fitness >= 0 && min_fitness <= 1, "min_fitness must be in [0, 1]");
+  req(std::isfinite(max_rmse_m) && max_rmse_m > 0, "max_rmse_m must be > 0");
+}
+
+IcpResult PointToPlaneIcp(const Cloud& target, const Cloud& source, const Mat4& initial, const IcpOptions& options,
+                          JobControl* job) {
+  options.Check();
+  IcpResult res;
+  res.target_from_source = initial;
+  ReportProgress(job, 0.0, "ICP: subsampling");
+  const std::vector<Eigen::Vector3f> tp = VoxelAverage(target, options.voxel_m);
+  std::vector<Eigen::Vector3f> sp_all = VoxelAverage(source, options.voxel_m);
+  std::vector<Vec3> sp;
+  {
+    const size_t n = sp_all.size(), m = std::min<size_t>(n, options.max_source_points);
+    for (size_t k = 0; k < m; ++k) sp.push_back(sp_all[k * n / m].cast<double>());
+  }
+  res.target_points = static_cast<int>(tp.size());
+  res.source_points = static_cast<int>(sp.size());
+  if (tp.size() < 100 || sp.size() < 100) {
+    res.reason = std::string("too few points for ICP in the ") + (tp.size() < 100 ? "target" : "source");
+    return res;
+  }
+  CheckCancel(job);
+
+  // Target normals (PCA); points whose neighbourhood is not a surface get none and are not matched.
+  ReportProgress(job, 0.1, "ICP: normals");
+  std::vector<Vec3> tn(tp.size(), Vec3::Zero());
+  std::vector<char> has_n(tp.size(), 0);
+  {
+    planes_detail::PointGrid ng(tp, options.normal_radius_m);
+    const double r2 = options.normal_radius_m * options.normal_radius_m;
+    std::vector<uint32_t> nb;
+    for (size_t i = 0; i < tp.size(); ++i) {
+      nb.clear();
+      ng.ForNeighbourCells(tp[i], [&](uint32_t j) {
+        if ((tp[j] - tp[i]).squaredNorm() <= r2) nb.push_back(j);
+      });
+      if (nb.size() < 5) continue;
+      Vec3 mean = Vec3::Zero();
+      for (uint32_t j : nb) mean += tp[j].cast<double>();
+      mean /= static_cast<double>(nb.size());
+      Mat3 C = Mat3::Zero();
+      for (uint32_t j : nb) {
+        const Vec3 d = tp[j].cast<double>() - mean;
+        C += d * d.transpose();
+      }
+      Eigen::SelfAdjointEigenSolver<Mat3> es(C);
+      const Vec3 ev = es.eigenvalues();
+      if (!(ev(1) > 0) || ev(0) > 0.3 * ev(1)) continue;  // not locally flat
+      tn[i] = es.eigenvectors().col(0);
+      has_n[i] = 1;
+    }
+  }
+  // Rotation is parametrised about the source centroid and scaled by its radius of gyration, so
+  // the six unknowns share a unit (metres of motion at the surface).
+  Vec3 sc = Vec3::Zero();
+  for (const Vec3& p : sp) sc += p;
+  sc /= static_cast<double>(sp.size());
+  double gyr = 0;
+  for (const Vec3& p : sp) gyr += (p - sc).squaredNorm();
+  gyr = std::sqrt(gyr / sp.size());
+  if (!(gyr > 1e-6)) {
+    res.reason = "the source points are all in one place";
+    return res;
+  }
+
+  struct Corr {
+    double r;
+    Vec6 J;
+    double d2;
+  };
+  std::vector<Corr> corr;
+  corr.reserve(sp.size());
+  // Correspondences of the source under T within distance d, trimmed.
+  auto collect = [&](const Mat4& T, double d, const planes_detail::PointGrid& grid, bool trim) {
+    corr.clear();
+    const Mat3 R = T.topLeftCorner<3, 3>();
+    const Vec3 t = T.topRightCorner<3, 1>();
+    const Vec3 c = R * sc + t;
+    const double d2max = d * d;
+    for (const Vec3& p0 : sp) {
+      const Vec3 p = R * p0 + t;
+      double bd = d2max;
+      int bj = -1;
+      grid.ForNeighbourCells(p, [&](uint32_t j) {
+        const double d2 = (tp[j].cast<double>() - p).squaredNorm();
+        if (d2 < bd || (d2 == bd && static_cast<int>(j) < bj)) {
+          bd = d2;
+          bj = static_cast<int>(j);
+        }
+      });
+      if (bj < 0) continue;
+      if (!has_n[bj]) {
+        // Still an overlap point, but without a plane to slide on: counted, not used.
+        corr.push_back({0, Vec6::Zero(), -1});
+        continue;
+      }
+      const Vec3& n = tn[bj];
+      Corr k;
+      k.r = n.dot(p - tp[bj].cast<double>());
+      k.J << ((p - c).cross(n)) / gyr, n;
+      k.d2 = bd;
+      corr.push_back(k);
+    }
+    size_t matched = corr.size();
+    corr.erase(std::remove_if(corr.begin(), corr.end(), [](const Corr& k) { return k.d2 < 0; }), corr.end());
+    if (trim && options.trim_fraction < 1 && !corr.empty()) {
+      const size_t keep = std::max<size_t>(1, static_cast<size_t>(std::ceil(options.trim_fraction * corr.size())));
+      if (keep < corr.size()) {
+        std::vector<size_t> idx(corr.size());
+        std::iota(idx.begin(), idx.end(), 0);
+        std::stable_sort(idx.begin(), idx.end(), [&](size_t a, size_t b) { return std::abs(corr[a].r) < std::abs(corr[b].r); });
+        std::vector<Corr> kept;
+        kept.reserve(keep);
+        idx.resize(keep);
+        std::sort(idx.begin(), idx.end());
+        for (size_t i : idx) kept.push_back(corr[i]);
+        corr.swap(kept);
+      }
+    }
+    return matched;
+  };
+
+  Mat4 T = initial;
+  double d = options.max_distance_start_m;
+  planes_detail::PointGrid grid(tp, d);
+  for (int it = 0; it < options.max_iterations; ++it) {
+    CheckCancel(job);
+    ReportProgress(job, 0.2 + 0.7 * it / options.max_iterations, "ICP");
+    collect(T, d, grid, true);
+    res.iterations = it + 1;
+    if (corr.size() < 6) {
+      res.reason = "ICP lost its correspondences (the clouds do not overlap under the estimate)";
+      return res;
+    }
+    Mat6 H = Mat6::Zero();
+    Vec6 g = Vec6::Zero();
+    for (const Corr& k : corr) {
+      H.noalias() += k.J * k.J.transpose();
+      g.noalias() += k.J * k.r;
+    }
+    const Vec6 delta = -H.ldlt().solve(g);
+    if (!delta.allFinite()) {
+      res.reason = "ICP normal equations are singular";
+      return res;
+    }
+    const Vec3 w = delta.head<3>() / gyr;
+    const Mat3 dR = w.norm() > 0 ? Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix() : Mat3::Identity();
+    const Mat3 R = T.topLeftCorner<3, 3>();
+    const Vec3 t = T.topRightCorner<3, 1>();
+    const Vec3 c = R * sc + t;
+    // p' = dR (p - c) + c + dt
+    T = MakeRigid(ProjectToRotation(dR * R), dR * (t - c) + c + delta.tail<3>());
+    const bool at_end = d <= options.max_distance_end_m * (1 + 1e-9);
+    if (at_end && w.norm() * 180.0 / M_PI < options.convergence_rotation_deg &&
+        delta.tail<3>().norm() < options.convergence_translation_m) {
+      res.converged = true;
+      break;
+    }
+    const double nd = std::max(options.max_distance_end_m, d * options.distance_shrink);
+    if (nd < d) {
+      d = nd;
+      grid.Build(tp, d);
+    }
+  }
+  res.target_from_source = T;
+
+  // Result metrics at the final distance, without trimming.
+  ReportProgress(job, 0.95, "ICP: conditioning");
+  if (d > options.max_distance_end_m) grid.Build(tp, options.max_distance_end_m);
+  const size_t matched = collect(T, options.max_distance_end_m, grid, false);
+  res.fitness = static_cast<double>(matched) / sp.size();
+  res.correspondences = static_cast<int>(corr.size());
+  if (corr.size() < 6) {
+    res.reason = "ICP result has too few correspondences to judge";
+    return res;
+  }
+  Mat6 H = Mat6::Zero();
+  double ss = 0;
+  for (const Corr& k : corr) {
+    H.noalias() += k.J * k.J.transpose();
+    ss += k.r * k.r;
+  }
+  res.rmse_m = std::sqrt(ss / corr.size());
+  H /= static_cast<double>(corr.size());
+  Eigen::SelfAdjointEigenSolver<Mat6> es(H);
+  const Vec6 ev = es.eigenvalues();
+  const double lmax = ev(5);
+  if (!(lmax > 0)) {
+    res.reason = "ICP normal matrix is zero";
+    return res;
+  }
+  for (int i = 0; i < 6; ++i) res.eigenvalue_ratios[i] = std::max(0.0, ev(i)) / lmax;
+  res.conditioning = res.eigenvalue_ratios[0];
+  {
+    const Vec6 v = es.eigenvectors().col(0);
+    const bool rot = v.head<3>().squaredNorm() >= v.tail<3>().squaredNorm();
+    res.weakest_direction = Direction(rot ? 0 : 1, (rot ? v.head<3>() : v.tail<3>()).normalized());
+  }
+  {
+    // Diagonal of H^-1 through the eigen decomposition, ignoring exactly-zero eigenvalues (fully free).
+    for (int i = 0; i < 6; ++i) {
+      double inv = 0;
+      bool free_dir = false;
+      for (int k = 0; k < 6; ++k) {
+        const double vk = es.eigenvectors()(i, k);
+        if (ev(k) <= lmax * 1e-15) {
+          if (vk * vk > 1e-12) free_dir = true;
+          continue;
+        }
+        inv += vk * vk / ev(k);
+      }
+      res.direction_conditioning[i] = free_dir || !(inv > 0) ? 0.0 : std::min(1.0, 1.0 / (lmax * inv));
+    }
+  }
+
+  char buf[256];
+  if (!res.converged) {
+    std::snprintf(buf, sizeof buf, "ICP did not converge in %d iterations", options.max_iterations);
+    res.reason = buf;
+  } else if (res.conditioning < options.min_conditioning) {
+    std::snprintf(buf, sizeof buf, "the geometry does not fix %s (ICP conditioning %.2g, at least %.2g needed)",
+                  res.weakest_direction.c_str(), res.conditioning, options.min_conditioning);
+    res.reason = buf;
+  } else if (res.fitness < options.min_fitness) {
+    std::snprintf(buf, sizeof buf, "ICP overlap %.2f is below %.2f", res.fitness, options.min_fitness);
+    res.reason = buf;
+  } else if (res.rmse_m > options.max_rmse_m) {
+    std::snprintf(buf, sizeof buf, "ICP residual %.4f m is above %.4f m", res.rmse_m, options.max_rmse_m);
+    res.reason = buf;
+  } else {
+    res.success = true;
+  }
+  ReportProgress(job, 1.0, "ICP: done");
+  return res;
+}
+
+}  // namespace stationreg

@@ -1,0 +1,68 @@
+#pragma once
+// Point-to-plane ICP on whole clouds: both clouds voxel-subsampled, target normals from the cloud
+// (PCA over a radius), nearest-neighbour correspondences within a maximum distance that shrinks over
+// the iterations, the worst of them trimmed, Gauss-Newton steps on the linearised rigid motion.
+// It refines an estimate; it does not find one. Whether the geometry fixes all six degrees of
+// freedom is read from the 6x6 normal matrix at the result (see IcpResult::conditioning): a scene
+// of a floor and one wall lets translation along their common line slide, and the result says so
+// and fails instead of returning a position the data did not determine.
+#include <array>
+#include <string>
+#include <vector>
+
+#include "core/common/progress.h"
+#include "core/geometry/transform.h"
+#include "core/station/cloud.h"
+
+namespace stationreg {
+
+struct IcpOptions {
+  double voxel_m = 0.015;           // both clouds are averaged on this voxel grid
+  double normal_radius_m = 0.04;    // target normals: PCA of the subsampled points within this radius
+  int max_source_points = 20000;    // subsampled source points used (evenly spread over the cloud)
+  double max_distance_start_m = 0.08;  // correspondence distance at the first iteration
+  double max_distance_end_m = 0.02;    // it shrinks by distance_shrink per iteration down to this
+  double distance_shrink = 0.8;
+  double trim_fraction = 0.9;   // of the correspondences within the distance, the closest fraction is kept
+  int max_iterations = 40;
+  // Converged when, at the final distance, a step moves less than this.
+  double convergence_rotation_deg = 1e-3;
+  double convergence_translation_m = 1e-5;
+  // Acceptance (IcpResult::success). Conditioning: every direction's eigenvalue of the normal
+  // matrix (rotation scaled by the source's radius of gyration, so that both are metres of surface
+  // motion) at least this fraction of the largest. An orthogonal corner of three equal faces gives
+  // about 0.25; a floor and one wall give noise level (under 1e-3). 0.02 means the weakest
+  // direction is held by at least 2 % of the strongest's residual growth per unit motion, i.e. a
+  // slide along it costs at least about a seventh of the residual a slide along the strongest costs.
+  double min_conditioning = 0.02;
+  double min_fitness = 0.3;      // fraction of subsampled source points within max_distance_end_m
+  double max_rmse_m = 0.015;     // point-to-plane RMSE over those inliers
+  void Check() const;
+};
+
+struct IcpResult {
+  bool success = false;
+  std::string reason;  // when !success: what the data did not give
+  bool converged = false;
+  Mat4 target_from_source = Mat4::Identity();
+  double rmse_m = 0;     // point-to-plane over the inliers at max_distance_end_m
+  double fitness = 0;    // overlap: fraction of subsampled source points with a target point within it
+  int iterations = 0;
+  int correspondences = 0;  // inliers at the result
+  // Eigenvalues of the normalised 6x6 normal matrix over the largest, increasing (index 0 = the
+  // weakest direction); conditioning = eigenvalue_ratios[0].
+  std::array<double, 6> eigenvalue_ratios{0, 0, 0, 0, 0, 0};
+  double conditioning = 0;
+  // Per coordinate direction (rotation about x, y, z, then translation along x, y, z): how well the
+  // geometry fixes it allowing for the others (1 / (largest eigenvalue * inverse-matrix diagonal)),
+  // so a direction tied to a free one reads low too.
+  std::array<double, 6> direction_conditioning{0, 0, 0, 0, 0, 0};
+  std::string weakest_direction;  // e.g. "translation along (0.00, 1.00, 0.00)"
+  int target_points = 0, source_points = 0;  // after subsampling
+};
+
+// Refines target_from_source from `initial`. Deterministic (no randomness, fixed order).
+IcpResult PointToPlaneIcp(const Cloud& target, const Cloud& source, const Mat4& initial_target_from_source,
+                          const IcpOptions& options = {}, JobControl* job = nullptr);
+
+}  // namespace stationreg
