@@ -8,6 +8,7 @@
 #include <limits>
 #include <map>
 #include <mutex>
+#include <Eigen/Dense>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 #include <thread>
@@ -32,6 +33,9 @@ void CoarseOptions::Check() const {
     fail("discontinuity_window_px must lie in [0, 50]");
   if (!(lookup_radius_px >= 0) || !std::isfinite(lookup_radius_px) || lookup_radius_px > 50)
     fail("lookup_radius_px must lie in [0, 50]");
+  if (!(lookup_radius_max_px >= lookup_radius_px) || !std::isfinite(lookup_radius_max_px) ||
+      lookup_radius_max_px > 50)
+    fail("lookup_radius_max_px must lie in [lookup_radius_px, 50]");
   if (!(accept_rotation_deg > 0)) fail("accept_rotation_deg must be positive (infinity accepts any fit)");
   if (!(accept_translation_m > 0)) fail("accept_translation_m must be positive (infinity accepts any fit)");
   if (!(accept_sigmas >= 0) || !std::isfinite(accept_sigmas)) fail("accept_sigmas must be a non-negative number");
@@ -88,28 +92,166 @@ std::vector<int> Laplacians(const SurfFeatures& f) {
   return lap;
 }
 
+// How one image's pixel -> point map is read: the lookup radius and the cell size of the
+// discontinuity window, both from the projected point spacing.
+struct ImageLift {
+  double spacing_px = 1;
+  double radius_px = 0;
+  int cell_px = 1;
+};
+
+// Occupied pixels of `map` counted over blocks of b x b pixels: the image area (pixels) of the
+// blocks holding at least one.
+double OccupiedBlockArea(const PixelPointMap& map, int b) {
+  const int W = map.width(), H = map.height();
+  const int bw = (W + b - 1) / b;
+  std::vector<char> hit(size_t(bw), 0);
+  double area = 0;
+  for (int y0 = 0; y0 < H; y0 += b) {
+    std::fill(hit.begin(), hit.end(), 0);
+    const int y1 = std::min(H, y0 + b);
+    for (int y = y0; y < y1; ++y)
+      for (int x = 0; x < W; ++x)
+        if (map.At(x, y) >= 0) hit[x / b] = 1;
+    for (int k = 0; k < bw; ++k)
+      if (hit[k]) area += double(std::min(b, W - k * b)) * double(y1 - y0);
+  }
+  return area;
+}
+
+// The projected point spacing s = sqrt(area seen / points seen). The area is that of the blocks of
+// about 2 s that hold a point (a block that size inside the surface always does, while the z-buffer
+// footprint alone misses the gaps between sparse points), found by a fixed-point iteration from the
+// footprint's estimate. Deterministic, a few passes over the map.
+ImageLift PlanLift(const PixelPointMap& map, const CoarseOptions& o) {
+  ImageLift lift;
+  lift.radius_px = o.lookup_radius_px;
+  const int W = map.width(), H = map.height();
+  if (W <= 0 || H <= 0) return lift;
+  size_t occupied = 0, footprint = 0;
+  const std::vector<float>& depth = map.depth();
+  const bool has_depth = depth.size() == size_t(W) * size_t(H);
+  for (int y = 0; y < H; ++y) {
+    for (int x = 0; x < W; ++x) {
+      if (map.At(x, y) >= 0) ++occupied;
+      if (has_depth && std::isfinite(depth[size_t(y) * W + x])) ++footprint;
+    }
+  }
+  if (occupied == 0) return lift;
+  double s = std::sqrt(std::max(double(footprint), double(occupied)) / double(occupied));
+  for (int iteration = 0; iteration < 8; ++iteration) {
+    const int b = std::max(1, int(std::ceil(2 * s)));
+    const double next = std::sqrt(OccupiedBlockArea(map, b) / double(occupied));
+    const bool settled = std::abs(next - s) <= 0.02 * s;
+    s = next;
+    if (settled || b == std::max(1, int(std::ceil(2 * s)))) break;
+  }
+  lift.spacing_px = std::max(1.0, s);
+  lift.radius_px = std::min(o.lookup_radius_max_px, std::max(o.lookup_radius_px, lift.spacing_px));
+  lift.cell_px = std::max(1, int(std::lround(std::min(lift.spacing_px, o.lookup_radius_max_px))));
+  return lift;
+}
+
+// A window of pixels, bounds inclusive.
+struct PixelBox {
+  int u0 = 0, v0 = 0, u1 = -1, v1 = -1;
+};
+
 // True when the surface seen around pixel (x, y) is continuous: enough of the window sees the
-// cloud and the depth spread there stays within abs + rel * depth.
-bool DepthContinuous(const PixelPointMap& map, double x, double y, const CoarseOptions& o) {
+// cloud and its depth stays within abs + rel * depth of one plane. The window reaches
+// max(discontinuity_window_px, lookup radius) pixels each side, so that it holds the point the
+// lookup may take; it is read in cells of about one point spacing, and a cell sees the cloud when
+// any of its pixels does (a dense cloud: cells of one pixel). *box receives the window.
+bool DepthContinuous(const PixelPointMap& map, double x, double y, const ImageLift& lift,
+                     const CoarseOptions& o, PixelBox* box) {
   const std::vector<float>& depth = map.depth();
   if (depth.size() != size_t(map.width()) * size_t(map.height())) return true;  // no depth kept
   const int cx = int(std::lround(x)), cy = int(std::lround(y));
-  const int w = o.discontinuity_window_px;
-  float lo = std::numeric_limits<float>::infinity(), hi = -lo;
+  const int reach = std::max(o.discontinuity_window_px, int(std::ceil(lift.radius_px - 1e-9)));
+  const int cell = lift.cell_px;
+  const int cells = (2 * reach + 1 + cell - 1) / cell;  // per side
+  const int start = -((cells * cell - 1) / 2);
+  *box = PixelBox{std::max(0, cx + start), std::max(0, cy + start),
+                  std::min(map.width() - 1, cx + start + cells * cell - 1),
+                  std::min(map.height() - 1, cy + start + cells * cell - 1)};
+  // Depth samples, relative to the feature pixel, for a plane fit d = a + b du + c dv.
+  Eigen::Matrix3d m = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d rhs = Eigen::Vector3d::Zero();
+  float lo = std::numeric_limits<float>::infinity();
   int seen = 0, total = 0;
-  for (int v = cy - w; v <= cy + w; ++v) {
-    for (int u = cx - w; u <= cx + w; ++u) {
+  for (int j = 0; j < cells; ++j) {
+    for (int i = 0; i < cells; ++i) {
       ++total;
-      if (u < 0 || v < 0 || u >= map.width() || v >= map.height()) continue;
-      const float d = depth[size_t(v) * map.width() + u];
-      if (!std::isfinite(d)) continue;
-      ++seen;
-      lo = std::min(lo, d);
-      hi = std::max(hi, d);
+      bool cell_seen = false;
+      const int v0 = cy + start + j * cell, u0 = cx + start + i * cell;
+      for (int v = std::max(0, v0); v < std::min(map.height(), v0 + cell); ++v) {
+        for (int u = std::max(0, u0); u < std::min(map.width(), u0 + cell); ++u) {
+          const float d = depth[size_t(v) * map.width() + u];
+          if (!std::isfinite(d)) continue;
+          cell_seen = true;
+          lo = std::min(lo, d);
+          const Eigen::Vector3d a(1.0, u - cx, v - cy);
+          m.noalias() += a * a.transpose();
+          rhs += a * double(d);
+        }
+      }
+      seen += cell_seen ? 1 : 0;
     }
   }
   if (2 * seen < total) return false;
-  return double(hi) - double(lo) <= o.discontinuity_abs_m + o.discontinuity_rel * double(lo);
+  // A slanted surface spreads in depth over a window as wide as a sparse cloud needs; a step does
+  // not fit one plane. The largest deviation from the fitted plane must stay within the tolerance
+  // (the plain depth spread when the samples do not fix a plane).
+  const double tol = o.discontinuity_abs_m + o.discontinuity_rel * double(lo);
+  Eigen::Vector3d plane(0, 0, 0);
+  const Eigen::LDLT<Eigen::Matrix3d> ldlt(m);
+  const bool planar = ldlt.info() == Eigen::Success && ldlt.isPositive() &&
+                      std::abs(m.determinant()) > 1e-9 * std::pow(m(0, 0), 3);
+  if (planar) plane = ldlt.solve(rhs);
+  double worst = 0;
+  for (int v = box->v0; v <= box->v1; ++v) {
+    for (int u = box->u0; u <= box->u1; ++u) {
+      const float d = depth[size_t(v) * map.width() + u];
+      if (!std::isfinite(d)) continue;
+      const double ref = planar ? plane(0) + plane(1) * (u - cx) + plane(2) * (v - cy) : double(lo);
+      worst = std::max(worst, std::abs(double(d) - ref));
+    }
+  }
+  return worst <= tol;
+}
+
+// The 3D position (station frame) of feature pixel (x, y) from the local surface: least squares
+// P = a + B (pixel - feature) over the visible points in `box` (the window the discontinuity test
+// found continuous), giving a. Each point stands at its pixel's centre (half a pixel of
+// quantisation, averaged out by the fit). Falls back to `nearest` when fewer than 3 points or their
+// pixels do not span both image directions.
+Vec3 LiftBySurface(const PixelPointMap& map, const Cloud& cloud, double x, double y, const PixelBox& box,
+                   int32_t nearest) {
+  const Vec3 fallback = cloud.positions[nearest].cast<double>();
+  Eigen::Matrix3d m = Eigen::Matrix3d::Zero();
+  Eigen::Matrix3d rhs = Eigen::Matrix3d::Zero();  // column k: coordinate k
+  int n = 0;
+  for (int v = box.v0; v <= box.v1; ++v) {
+    for (int u = box.u0; u <= box.u1; ++u) {
+      const int32_t idx = map.At(u, v);
+      if (idx < 0 || size_t(idx) >= cloud.size()) continue;
+      const Eigen::Vector3d a(1.0, u - x, v - y);
+      m.noalias() += a * a.transpose();
+      rhs.noalias() += a * (cloud.positions[idx].cast<double>() - fallback).transpose();
+      ++n;
+    }
+  }
+  if (n < 3) return fallback;
+  // The pixel spread must span both directions: smallest eigenvalue of the pixel covariance of at
+  // least a quarter pixel squared.
+  const double mu = m(0, 1) / n, mv = m(0, 2) / n;
+  Eigen::Matrix2d cov;
+  cov << m(1, 1) / n - mu * mu, m(1, 2) / n - mu * mv, m(1, 2) / n - mu * mv, m(2, 2) / n - mv * mv;
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig(cov, Eigen::EigenvaluesOnly);
+  if (!(eig.eigenvalues()(0) >= 0.25)) return fallback;
+  const Eigen::Matrix3d coef = m.ldlt().solve(rhs);
+  const Vec3 p = fallback + coef.row(0).transpose();
+  return p.allFinite() ? p : fallback;
 }
 
 void CheckStationInputs(const Station& station, const StationFeatures& features, const TextureMaps& maps,
@@ -195,6 +337,10 @@ CoarseResult CoarseRegister(const Station& target, const StationFeatures& target
   for (int i = 0; i < nt; ++i) target_lap[i] = Laplacians(target_features.per_image[i]);
   for (int j = 0; j < ns; ++j) source_lap[j] = Laplacians(source_features.per_image[j]);
 
+  std::vector<ImageLift> target_lift(nt), source_lift(ns);
+  for (int i = 0; i < nt; ++i) target_lift[i] = PlanLift(target_maps.image_maps[i], options);
+  for (int j = 0; j < ns; ++j) source_lift[j] = PlanLift(source_maps.image_maps[j], options);
+
   // Each distinct pair of cloud points becomes one correspondence, however many photo pairs saw it.
   std::map<std::pair<int32_t, int32_t>, int> correspondence_of;
   ReportProgress(job, 0.0, "matching photos");
@@ -218,20 +364,29 @@ CoarseResult CoarseRegister(const Station& target, const StationFeatures& target
         im.target_y = kt.y;
         im.source_x = ks.x;
         im.source_y = ks.y;
-        const int32_t pt = mt.width() > 0 ? mt.PointAt(kt.x, kt.y, options.lookup_radius_px) : -1;
-        const int32_t ps = ms.width() > 0 ? ms.PointAt(ks.x, ks.y, options.lookup_radius_px) : -1;
+        const ImageLift& lt = target_lift[i];
+        const ImageLift& ls = source_lift[j];
+        const int32_t pt = mt.width() > 0 ? mt.PointAt(kt.x, kt.y, lt.radius_px) : -1;
+        const int32_t ps = ms.width() > 0 ? ms.PointAt(ks.x, ks.y, ls.radius_px) : -1;
+        PixelBox box_t, box_s;
         const bool valid_t = pt >= 0 && size_t(pt) < target.cloud.size();
         const bool valid_s = ps >= 0 && size_t(ps) < source.cloud.size();
         if (!valid_t || !valid_s) {
           ++result.dropped_no_point;
-        } else if (!DepthContinuous(mt, kt.x, kt.y, options) || !DepthContinuous(ms, ks.x, ks.y, options)) {
+        } else if (!DepthContinuous(mt, kt.x, kt.y, lt, options, &box_t) ||
+                   !DepthContinuous(ms, ks.x, ks.y, ls, options, &box_s)) {
           ++result.dropped_discontinuity;
         } else {
           auto [it, inserted] =
               correspondence_of.emplace(std::make_pair(pt, ps), int(result.target_points.size()));
           if (inserted) {
-            result.target_points.push_back(target.cloud.positions[pt].cast<double>());
-            result.source_points.push_back(source.cloud.positions[ps].cast<double>());
+            if (options.lift_by_surface) {
+              result.target_points.push_back(LiftBySurface(mt, target.cloud, kt.x, kt.y, box_t, pt));
+              result.source_points.push_back(LiftBySurface(ms, source.cloud, ks.x, ks.y, box_s, ps));
+            } else {
+              result.target_points.push_back(target.cloud.positions[pt].cast<double>());
+              result.source_points.push_back(source.cloud.positions[ps].cast<double>());
+            }
           }
           im.correspondence = it->second;
         }

@@ -49,15 +49,29 @@ struct CoarseOptions {
   MatchOptions match;
   RansacKabschOptions ransac;
   int min_matches = 12;
-  // A lifted match on a depth discontinuity is dropped: the spread of depth in the pixel
-  // neighbourhood must stay under abs + rel * depth.
+  // A lifted match on a depth discontinuity is dropped: the depth in the pixel neighbourhood must
+  // stay within abs + rel * depth of the plane fitted to it (a slanted surface passes, a step does
+  // not; the plain spread when the depths do not fix a plane).
   double discontinuity_abs_m = 0.05;
   double discontinuity_rel = 0.03;
   // Half size of that neighbourhood in pixels ((2w+1)^2 pixels); under half of it seeing the surface
   // counts as a discontinuity too (the edge of what the scan saw).
   int discontinuity_window_px = 2;
-  // A feature pixel takes the nearest visible point within this radius (PixelPointMap::PointAt).
+  // A feature pixel takes the nearest visible point within a radius that adapts per image to the
+  // projected point spacing (the side of the image area each visible point covers, estimated from
+  // the occupied pixels): one spacing, so that a pixel inside the seen surface finds a point (all of
+  // them on a regular scan grid, ~95 % under scattered projections). This is the lower bound; a
+  // dense cloud keeps it. The discontinuity window grows with the spacing in the same way (cells of
+  // one spacing instead of pixels).
   double lookup_radius_px = 2.0;
+  // Upper bound on that radius: where projected points lie farther apart than this, a feature is
+  // too far from any measured point for the surface between them to be trusted, and is dropped.
+  double lookup_radius_max_px = 12.0;
+  // Lift the exact feature pixel by the local surface: a least-squares affine fit of 3D position
+  // against pixel position over the visible points in the (continuous) discontinuity window,
+  // evaluated at the feature; the nearest point when the points there do not span the pixel plane.
+  // false: the nearest point itself.
+  bool lift_by_surface = true;
   // Acceptance: the fit's predicted error, `accept_sigmas` times its 1-sigma uncertainty, must stay
   // within the coarse tolerance the fine step starts from. Few or clustered inliers fix the rotation
   // poorly, and the residuals do not show the lifting's correlated errors, hence 3 sigma.

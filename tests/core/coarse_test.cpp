@@ -264,6 +264,71 @@ TEST(CoarseRegister, HandPlacedFeaturesRecoverTheTransformAndFlagInliers) {
   EXPECT_EQ(flagged_true, r.inliers);
 }
 
+// Keeps one point in every step x step pixels, as a laser station much sparser than its photo: the
+// other pixels lose their point, and the depth stays only within one pixel of a kept point (the
+// z-buffer's splat).
+void ThinStation(SyntheticStation* s, int step) {
+  PixelPointMap& map = s->maps.image_maps[0];
+  const int W = map.width(), H = map.height();
+  std::vector<float> depth(map.depth().size(), std::numeric_limits<float>::infinity());
+  for (int y = 0; y < H; ++y) {
+    for (int x = 0; x < W; ++x) {
+      if (x % step != 0 || y % step != 0) {
+        map.At(x, y) = -1;
+        continue;
+      }
+      for (int v = std::max(0, y - 1); v <= std::min(H - 1, y + 1); ++v)
+        for (int u = std::max(0, x - 1); u <= std::min(W - 1, x + 1); ++u)
+          depth[size_t(v) * W + u] = map.depth()[size_t(y) * W + x];
+    }
+  }
+  map.depth() = depth;
+}
+
+TEST(CoarseRegister, SparseStationStillLiftsMostMatchesByTheLocalSurface) {
+  const PinholeCamera cam = TestCamera();
+  const Texture tex(1);
+  const Mat4 T = SourcePose();
+  SyntheticStation target = MakeStation("T", Mat4::Identity(), tex, cam);
+  SyntheticStation source = MakeStation("S", T, tex, cam);
+  ThinStation(&target, 4);
+  ThinStation(&source, 5);
+  const HandFeatures h = MakeHandFeatures(cam, T, 80, 0, {}, 0);
+  // A fixed 2 px radius finds no point for most features (one pixel in 16 or 25 has one).
+  CoarseOptions fixed;
+  fixed.lookup_radius_max_px = fixed.lookup_radius_px;
+  const CoarseResult f = CoarseRegister(target.station, h.target, target.maps, source.station, h.source,
+                                        source.maps, fixed);
+  EXPECT_GT(f.dropped_no_point, 40);
+  // The radius adapted to the point spacing lifts nearly all of them (a few sit on the plate's edge).
+  const CoarseResult r = CoarseRegister(target.station, h.target, target.maps, source.station, h.source,
+                                        source.maps);
+  EXPECT_EQ(r.matches, 80);
+  EXPECT_EQ(r.dropped_no_point, 0);
+  EXPECT_GE(r.correspondences, 68);
+  ASSERT_TRUE(r.success) << r.reason;
+  EXPECT_GE(r.inliers, 65);
+  const PoseError e = ComparePoses(r.target_from_source, T);
+  EXPECT_LT(e.rotation_error_deg, 0.3);
+  EXPECT_LT(e.translation_error_m, 0.02);
+  // The local surface places the exact feature pixel: lifted pairs agree better than the nearest
+  // points, which lie up to 3.5 pixels away.
+  CoarseOptions nearest;
+  nearest.lift_by_surface = false;
+  const CoarseResult n = CoarseRegister(target.station, h.target, target.maps, source.station, h.source,
+                                        source.maps, nearest);
+  ASSERT_EQ(n.correspondences, r.correspondences);
+  auto median_gap = [&](const CoarseResult& c) {
+    std::vector<double> gap;
+    for (size_t k = 0; k < c.target_points.size(); ++k)
+      gap.push_back((Apply(T, c.source_points[k]) - c.target_points[k]).norm());
+    std::nth_element(gap.begin(), gap.begin() + gap.size() / 2, gap.end());
+    return gap[gap.size() / 2];
+  };
+  EXPECT_LT(median_gap(r), 0.5 * median_gap(n));
+  EXPECT_LT(median_gap(r), 0.01);
+}
+
 TEST(CoarseRegister, MatchesOnBlindPixelsOrDepthEdgesAreDroppedAndCounted) {
   const PinholeCamera cam = TestCamera();
   const Texture tex(3);
