@@ -148,7 +148,12 @@ int Run(const std::vector<std::string>& a) {
     }
   }
 
-  if (!quiet) {
+  if (quiet) {
+    // Quiet drops progress and the summary, never the reason a pair failed.
+    for (const PairResult& pr : result.pairs) {
+      if (!pr.ok) std::cerr << "stationreg register: " << pr.target << " <- " << pr.source << " failed: " << pr.reason << "\n";
+    }
+  } else {
     for (const PairResult& pr : result.pairs) {
       std::cout << pr.target << " <- " << pr.source << ": " << (pr.ok ? "ok" : "FAILED");
       if (pr.ok) {

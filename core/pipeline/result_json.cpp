@@ -45,6 +45,20 @@ json PairJson(const PairResult& p) {
     if (coarse_used && c.success) cj["target_from_source"] = MatJson(c.target_from_source);
     j["coarse"] = cj;
   }
+  // The documented coarse object always carries the coarse estimate the fine step started from, also
+  // when it came from the planes (the photo figures then say why the photos did not give it).
+  const bool planes_used = p.ok && p.coarse_method == "planes" && p.plane_coarse && p.plane_coarse->success;
+  if (planes_used) {
+    if (!j.contains("coarse")) {
+      j["coarse"] = {{"matches", 0},    {"correspondences", 0},
+                     {"inliers", 0},    {"rmse_m", p.fine ? p.fine->rmse_before_m : 0.0},
+                     {"success", false}, {"reason", "photos not used (coarse from planes)"}};
+    }
+    j["coarse"]["target_from_source"] = MatJson(p.plane_coarse->target_from_source);
+    j["coarse"]["method"] = "planes";
+  } else if (coarse_used && p.coarse && p.coarse->success) {
+    j["coarse"]["method"] = "photos";
+  }
   if (p.plane_coarse) {
     const PlaneCoarseResult& c = *p.plane_coarse;
     json cj = {{"agreement", c.agreement}, {"hypotheses", c.hypotheses}, {"success", c.success}};
@@ -363,17 +377,24 @@ std::string CsvField(const std::string& s) {
 }  // namespace
 
 std::string MatchesCsv(const ProjectResult& result) {
-  std::string out = "target_image,target_x,target_y,source_image,source_x,source_y,inlier,target,source\n";
+  // The documented columns; a project with several pairs adds `target,source` at the end of each row
+  // so that every match names its pair.
+  const bool name_pairs = result.pairs.size() > 1;
+  std::string out = "target_image,target_x,target_y,source_image,source_x,source_y,inlier";
+  out += name_pairs ? ",target,source\n" : "\n";
   char buf[160];
   for (const auto& p : result.pairs) {
     if (!p.coarse) continue;
     for (const ImageMatch& m : p.coarse->image_matches) {
-      std::snprintf(buf, sizeof(buf), "%d,%.3f,%.3f,%d,%.3f,%.3f,%d,", m.target_image, m.target_x, m.target_y,
+      std::snprintf(buf, sizeof(buf), "%d,%.3f,%.3f,%d,%.3f,%.3f,%d", m.target_image, m.target_x, m.target_y,
                     m.source_image, m.source_x, m.source_y, m.inlier ? 1 : 0);
       out += buf;
-      out += CsvField(p.target);
-      out += ',';
-      out += CsvField(p.source);
+      if (name_pairs) {
+        out += ',';
+        out += CsvField(p.target);
+        out += ',';
+        out += CsvField(p.source);
+      }
       out += '\n';
     }
   }

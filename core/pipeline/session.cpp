@@ -356,6 +356,19 @@ PairResult Session::RegisterPair(const std::string& target, const std::string& s
         have = true;
       } else {
         photo_failure = r.coarse->reason.empty() ? "no consistent matches" : r.coarse->reason;
+        // Photos that see none of their own station's cloud cannot lift a match: name them, since
+        // the cause is then the camera's pose or intrinsics, not the scene.
+        for (const auto* st : {&T, &S}) {
+          const StationData& d = st == &T ? dt : ds;
+          std::string blind;
+          for (size_t k = 0; k < d.maps.visible_points.size(); ++k) {
+            if (d.maps.visible_points[k] == 0) blind += (blind.empty() ? "" : ", ") + st->images[k].path;
+          }
+          if (!blind.empty()) {
+            photo_failure += "; station " + st->id + ": its camera sees none of its cloud in " + blind +
+                             " (check station_from_camera and the camera's intrinsics)";
+          }
+        }
       }
     }
     if (!have && options.coarse_mode != CoarseMode::kPhotos) {

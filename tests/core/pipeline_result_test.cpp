@@ -157,18 +157,38 @@ TEST(ResultJson, BrokenFileNamesTheFileAndTheKey) {
   EXPECT_THROW(ReadResultJson(dir + "/missing.json"), InputError);
 }
 
-TEST(MatchesCsv, HasTheDocumentedColumnsFirstAndOneRowPerMatch) {
+TEST(MatchesCsv, OnePairHasExactlyTheDocumentedColumnsAndOneRowPerMatch) {
   const std::string dir = test::ScratchDir("matches_csv");
-  WriteMatchesCsv(dir + "/m.csv", SampleResult());
+  ProjectResult one = SampleResult();
+  one.pairs.resize(1);
+  WriteMatchesCsv(dir + "/m.csv", one);
   std::istringstream in(Slurp(dir + "/m.csv"));
   std::string header, row1, row2, extra;
   std::getline(in, header);
-  EXPECT_EQ(header.rfind("target_image,target_x,target_y,source_image,source_x,source_y,inlier", 0), 0u);
+  EXPECT_EQ(header, "target_image,target_x,target_y,source_image,source_x,source_y,inlier");
   ASSERT_TRUE(std::getline(in, row1));
   ASSERT_TRUE(std::getline(in, row2));
   EXPECT_FALSE(std::getline(in, extra));
-  EXPECT_EQ(row1, "0,10.500,20.250,1,30.000,40.750,1,S1,S2");
-  EXPECT_EQ(row2, "1,11.000,21.000,0,31.000,41.000,0,S1,S2");
+  EXPECT_EQ(row1, "0,10.500,20.250,1,30.000,40.750,1");
+  EXPECT_EQ(row2, "1,11.000,21.000,0,31.000,41.000,0");
+}
+
+TEST(MatchesCsv, SeveralPairsNameThePairAfterTheDocumentedColumns) {
+  ProjectResult r = SampleResult();
+  r.pairs.resize(1);
+  PairResult second = r.pairs.at(0);
+  second.target = "S2";
+  second.source = "S3";
+  r.pairs.push_back(second);
+  std::istringstream in(MatchesCsv(r));
+  std::string header, row;
+  std::getline(in, header);
+  EXPECT_EQ(header, "target_image,target_x,target_y,source_image,source_x,source_y,inlier,target,source");
+  ASSERT_TRUE(std::getline(in, row));
+  EXPECT_EQ(row, "0,10.500,20.250,1,30.000,40.750,1,S1,S2");
+  std::string last;
+  while (std::getline(in, row)) last = row;
+  EXPECT_EQ(last, "1,11.000,21.000,0,31.000,41.000,0,S2,S3");
 }
 
 Project ThreeStations() {
