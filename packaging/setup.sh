@@ -14,7 +14,7 @@ jobs="$(nproc 2>/dev/null || echo 2)"
 PACKAGES=(build-essential cmake ninja-build pkg-config ccache git
   libeigen3-dev libopencv-dev libpcl-dev libvtk9-dev libglfw3-dev libimgui-dev
   nlohmann-json3-dev libgtest-dev libgmock-dev libceres-dev
-  xvfb xauth mesa-utils libgl1-mesa-dri
+  xvfb xauth x11-utils mesa-utils libgl1-mesa-dri
   )
 # The peers the benchmarks run side by side (Open3D, run with /usr/bin/python3); not needed to build or test.
 BENCH_PACKAGES=(python3-open3d python3-numpy)
@@ -43,12 +43,26 @@ build() {
 }
 
 with_display() {
-  # Runs "$@" with an X display: the caller's, or a private Xvfb.
+  # Runs "$@" with an X display: the caller's, or a private Xvfb started here and stopped after
+  # (the command's exit code is returned as it is).
   if [ -n "${DISPLAY:-}" ] && xdpyinfo >/dev/null 2>&1; then
     "$@"
-  else
-    xvfb-run -a -s "-screen 0 1600x1000x24" "$@"
+    return
   fi
+  local n=91
+  while [ -e "/tmp/.X$n-lock" ] || [ -e "/tmp/.X11-unix/X$n" ]; do n=$((n + 1)); done
+  Xvfb ":$n" -screen 0 1600x1000x24 -nolisten tcp >"${TMPDIR:-/tmp}/stationreg-xvfb-$n.log" 2>&1 &
+  local xvfb=$!
+  local i
+  for i in $(seq 100); do
+    DISPLAY=":$n" xdpyinfo >/dev/null 2>&1 && break
+    sleep 0.1
+  done
+  local rc=0
+  DISPLAY=":$n" "$@" || rc=$?
+  kill "$xvfb" 2>/dev/null || true
+  wait "$xvfb" 2>/dev/null || true
+  return $rc
 }
 
 run() {
