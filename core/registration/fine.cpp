@@ -581,15 +581,7 @@ FineResult FineRegister(const Cloud& target, const std::vector<Plane>& target_pl
         size_t matched = 0;
         for (const Vec3& p0 : sp) {
           const Vec3 p = R * p0 + t;
-          double bd = md2;
-          int bj = -1;
-          grid.ForNeighbourCells(p, [&](uint32_t j) {
-            const double d2 = (tp[j].cast<double>() - p).squaredNorm();
-            if (d2 < bd || (d2 == bd && static_cast<int>(j) < bj)) {
-              bd = d2;
-              bj = static_cast<int>(j);
-            }
-          });
+          const int bj = grid.Nearest(tp, p, md2);
           if (bj < 0) continue;
           const Vec3& n = tn[bj];
           const double r = n.dot(p - tp[bj].cast<double>());

@@ -167,15 +167,7 @@ IcpResult PointToPlaneIcp(const Cloud& target, const Cloud& source, const Mat4& 
     const double d2max = d * d;
     for (const Vec3& p0 : sp) {
       const Vec3 p = R * p0 + t;
-      double bd = d2max;
-      int bj = -1;
-      grid.ForNeighbourCells(p, [&](uint32_t j) {
-        const double d2 = (tp[j].cast<double>() - p).squaredNorm();
-        if (d2 < bd || (d2 == bd && static_cast<int>(j) < bj)) {
-          bd = d2;
-          bj = static_cast<int>(j);
-        }
-      });
+      const int bj = grid.Nearest(tp, p, d2max);
       if (bj < 0) continue;
       if (!has_n[bj]) {
         // Still an overlap point, but without a plane to slide on: counted, not used.
@@ -186,7 +178,7 @@ IcpResult PointToPlaneIcp(const Cloud& target, const Cloud& source, const Mat4& 
       Corr k;
       k.r = n.dot(p - tp[bj].cast<double>());
       k.J << ((p - c).cross(n)) / gyr, n;
-      k.d2 = bd;
+      k.d2 = (tp[bj].cast<double>() - p).squaredNorm();
       corr.push_back(k);
     }
     size_t matched = corr.size();

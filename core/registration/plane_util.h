@@ -216,6 +216,20 @@ class PointGrid {
           for (uint32_t k = start_[*id]; k < start_[*id + 1]; ++k) fn(items_[k]);
         }
   }
+  // The point of `pts` (the points the grid was built on) nearest to p within sqrt(max_d2), or -1;
+  // ties go to the lowest index, so the answer does not depend on bucket order.
+  int Nearest(const std::vector<Eigen::Vector3f>& pts, const Eigen::Vector3d& p, double max_d2) const {
+    double best = max_d2;
+    int best_j = -1;
+    ForNeighbourCells(p, [&](uint32_t j) {
+      const double d2 = (pts[j].cast<double>() - p).squaredNorm();
+      if (d2 < best || (d2 == best && static_cast<int>(j) < best_j)) {
+        best = d2;
+        best_j = static_cast<int>(j);
+      }
+    });
+    return best_j;
+  }
   size_t CellCount() const { return start_.empty() ? 0 : start_.size() - 1; }
   double cell() const { return cell_; }
 
