@@ -1,5 +1,7 @@
 #include "core/pipeline/export.h"
 
+#include <unistd.h>
+
 #include <algorithm>
 #include <charconv>
 #include <chrono>
@@ -15,6 +17,7 @@
 #include "core/common/atomic_file.h"
 #include "core/common/error.h"
 #include "core/io/project_io.h"
+#include "core/pipeline/voxel_dedup.h"
 
 namespace stationreg {
 namespace {
@@ -276,62 +279,6 @@ class LasWriter : public Writer {
   Vec3 offset_, lo_, hi_;
 };
 
-// Open-addressing map from voxel key to the best point so far (closest to its scanner): 16 bytes a
-// voxel; points are numbered across all stations (station offset + index).
-class VoxelWinners {
- public:
-  struct Slot {
-    uint64_t key;
-    float dist;
-    uint32_t point;
-  };
-  static constexpr uint64_t kEmpty = ~uint64_t(0);
-
-  void Offer(uint64_t key, float dist, uint32_t point) {
-    if ((size_ + 1) * 4 > slots_.size() * 3) Grow();
-    size_t i = Hash(key) & (slots_.size() - 1);
-    while (true) {
-      Slot& s = slots_[i];
-      if (s.key == kEmpty) {
-        s = {key, dist, point};
-        ++size_;
-        return;
-      }
-      if (s.key == key) {
-        if (dist < s.dist || (dist == s.dist && point < s.point)) s = {key, dist, point};
-        return;
-      }
-      i = (i + 1) & (slots_.size() - 1);
-    }
-  }
-  size_t size() const { return size_; }
-  const std::vector<Slot>& slots() const { return slots_; }
-  void Clear() {
-    std::vector<Slot>().swap(slots_);
-    size_ = 0;
-  }
-
- private:
-  static uint64_t Hash(uint64_t k) {
-    k ^= k >> 33;
-    k *= 0xff51afd7ed558ccdULL;
-    k ^= k >> 33;
-    k *= 0xc4ceb9fe1a85ec53ULL;
-    k ^= k >> 33;
-    return k;
-  }
-  void Grow() {
-    std::vector<Slot> old;
-    old.swap(slots_);
-    slots_.assign(old.empty() ? 1 << 16 : old.size() * 2, Slot{kEmpty, 0, 0});
-    size_ = 0;
-    for (const Slot& s : old)
-      if (s.key != kEmpty) Offer(s.key, s.dist, s.point);
-  }
-  std::vector<Slot> slots_;
-  size_t size_ = 0;
-};
-
 uint64_t VoxelKey(const Eigen::Vector3d& p, double voxel) {
   constexpr int64_t kHalf = int64_t(1) << 20;
   uint64_t key = 0;
@@ -425,34 +372,33 @@ ExportStats ExportStations(const std::vector<ExportStation>& stations, const Sta
   const bool dedup = options.voxel_m > 0;
   const double passes = dedup ? 2.0 : 1.0;
 
-  // First pass of de-duplication: per voxel, the point closest to its own scanner.
-  std::vector<std::vector<bool>> keep(n_st);
+  // First pass of de-duplication: per voxel, the point closest to its own scanner (ties: the earlier
+  // point in station order). Points are numbered across stations (station offset + index).
+  std::vector<uint64_t> offset(n_st + 1, 0);
+  std::vector<bool> keep;
   if (dedup) {
-    VoxelWinners winners;
-    std::vector<uint64_t> offset(n_st + 1, 0);
+    const std::filesystem::path op(out_path);
+    const std::string scratch =
+        (op.parent_path() / ("." + op.filename().string() + ".voxels" + std::to_string(::getpid()))).string();
+    VoxelDeduplicator winners(scratch, out_path);
     for (size_t s = 0; s < n_st; ++s) {
       ReportProgress(job, s / (passes * n_st), "export: voxels of " + stations[s].id);
       Cloud c = loader(stations[s].index, false);
-      keep[s].assign(c.size(), false);
-      const Mat4& W = stations[s].world_from_station;
-      const Mat3 R = W.topLeftCorner<3, 3>();
-      const Vec3 t = W.topRightCorner<3, 1>();
-      for (size_t i = 0; i < c.size(); ++i) {
-        const Vec3 p = c.positions[i].cast<double>();
-        const float d = static_cast<float>((p - stations[s].origin).norm());
-        winners.Offer(VoxelKey(R * p + t, options.voxel_m), d, static_cast<uint32_t>(offset[s] + i));
-      }
       offset[s + 1] = offset[s] + c.size();
       if (offset[s + 1] > std::numeric_limits<uint32_t>::max())
         throw InputError("export --voxel: more than 4294967295 points in all; export without --voxel");
+      const Mat4& W = stations[s].world_from_station;
+      const Mat3 R = W.topLeftCorner<3, 3>();
+      const Vec3 t = W.topRightCorner<3, 1>();
+      const uint32_t first = static_cast<uint32_t>(offset[s]);
+      for (size_t i = 0; i < c.size(); ++i) {
+        const Vec3 p = c.positions[i].cast<double>();
+        const float d = static_cast<float>((p - stations[s].origin).norm());
+        winners.Offer(VoxelKey(R * p + t, options.voxel_m), d, first + static_cast<uint32_t>(i));
+      }
     }
-    for (const auto& slot : winners.slots()) {
-      if (slot.key == VoxelWinners::kEmpty) continue;
-      const size_t s = static_cast<size_t>(std::upper_bound(offset.begin(), offset.end(), uint64_t(slot.point)) -
-                                           offset.begin()) - 1;
-      keep[s][slot.point - offset[s]] = true;
-    }
-    winners.Clear();
+    ReportProgress(job, n_st / (passes * n_st), "export: voxel winners");
+    keep = winners.Winners(offset[n_st], job);
   }
 
   WriteFileAtomicallyByName(out_path, [&](const std::string& tmp) {
@@ -468,9 +414,10 @@ ExportStats ExportStations(const std::vector<ExportStation>& stations, const Sta
       const ExportStation& st = stations[s];
       ReportProgress(job, ((dedup ? 1.0 : 0.0) * n_st + s) / (passes * n_st), "export: " + st.id);
       Cloud c = loader(st.index, true);
-      if (dedup && c.size() != keep[s].size()) {
-        throw InputError(st.id + ": the cloud changed while exporting (" + std::to_string(keep[s].size()) + " then " +
-                         std::to_string(c.size()) + " points)");
+      const size_t first = offset[s];
+      if (dedup && c.size() != offset[s + 1] - first) {
+        throw InputError(st.id + ": the cloud changed while exporting (" + std::to_string(offset[s + 1] - first) +
+                         " then " + std::to_string(c.size()) + " points)");
       }
       stats.points_read += c.size();
       const Mat3 R = st.world_from_station.topLeftCorner<3, 3>();
@@ -481,7 +428,7 @@ ExportStats ExportStations(const std::vector<ExportStation>& stations, const Sta
       const float iscale = imax <= 1.0f ? 65535.0f : 1.0f;
       size_t written = 0;
       for (size_t i = 0; i < c.size(); ++i) {
-        if (dedup && !keep[s][i]) continue;
+        if (dedup && !keep[first + i]) continue;
         const Vec3 p = R * c.positions[i].cast<double>() + t;
         OutPoint o;
         o.x = p.x();
@@ -502,7 +449,6 @@ ExportStats ExportStations(const std::vector<ExportStation>& stations, const Sta
       if (!batch.empty()) writer->Write(out, batch, st.index);
       batch.clear();
       FreeCloud(c);
-      std::vector<bool>().swap(keep[s]);
       stats.per_station_written[s] = written;
       total += written;
       if (!out) throw InputError(out_path + ": write failed (disk full or I/O error)");

@@ -24,7 +24,10 @@ namespace stationreg {
 
 struct ExportOptions {
   // De-duplication: when > 0, of the points of all stations that fall in one voxel of this size
-  // (world frame) only the one measured closest to its own scanner is kept.
+  // (world frame) only the one measured closest to its own scanner is kept (on a tie, the one of the
+  // station exported first, then the earlier point). It reads each station twice and keeps memory near
+  // one station's cloud; large exports use a scratch file beside the output (16 bytes a point, removed
+  // when done).
   double voxel_m = 0;
   bool write_matrices = true;
   TextureOptions texture;  // colouring of stations that have photos

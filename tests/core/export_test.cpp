@@ -1,6 +1,8 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
+#include <array>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -213,6 +215,104 @@ TEST(Export, VoxelDeduplicationKeepsThePointClosestToItsScanner) {
   o.voxel_m = 1.0;
   const ExportStats st2 = ExportStations({a, b}, patch, dir + "/v2.ply", o);
   EXPECT_EQ(st2.points_written, 4u);
+}
+
+// Two stations with identity poses, scanners at x = 0 (A) and x = 2 (B), 1 m voxels.
+Cloud VoxelCaseA(int, bool) {
+  Cloud c;
+  c.positions = {{0.5f, 0.5f, 0.5f},   // voxel (0,0,0) with B's first point; A is nearer: kept
+                 {1.5f, 0.5f, 0.5f},   // voxel (1,0,0) with B's second point; B is nearer: dropped
+                 {1.0f, 0.5f, 2.5f},   // voxel (1,0,2), the same point as B's third: a tie
+                 {3.2f, 0.5f, 0.5f},   // voxel (3,0,0) with the next point of A; nearer: kept
+                 {3.4f, 0.5f, 0.5f}};  // dropped
+  c.colors.assign(c.positions.size(), {200, 0, 0});
+  return c;
+}
+Cloud VoxelCaseB(int, bool) {
+  Cloud c;
+  c.positions = {{0.9f, 0.5f, 0.5f},   // dropped
+                 {1.6f, 0.5f, 0.5f},   // kept
+                 {1.0f, 0.5f, 2.5f},   // the tie
+                 {5.5f, 0.5f, 0.5f}};  // alone: kept
+  c.colors.assign(c.positions.size(), {0, 0, 200});
+  return c;
+}
+
+std::vector<ExportStation> VoxelCaseStations(bool a_first) {
+  ExportStation a;
+  a.index = 0;
+  a.id = "A";
+  ExportStation b;
+  b.index = 1;
+  b.id = "B";
+  b.origin = Vec3(2, 0, 0);
+  if (a_first) return {a, b};
+  return {b, a};
+}
+
+Cloud VoxelCaseLoad(int index, bool colour) { return index == 0 ? VoxelCaseA(index, colour) : VoxelCaseB(index, colour); }
+
+TEST(Export, VoxelDeduplicationKeepsExactlyTheWinnersInEveryFormat) {
+  const std::string dir = test::ScratchDir("export_voxel_case");
+  ExportOptions o;
+  o.voxel_m = 1.0;
+  // Expected in file order (station by station): A's 1st, 3rd (tie: the earlier station) and 4th points,
+  // then B's 2nd and 4th.
+  const std::vector<std::array<float, 4>> expected{
+      {0.5f, 0.5f, 0.5f, 0}, {1.0f, 0.5f, 2.5f, 0}, {3.2f, 0.5f, 0.5f, 0}, {1.6f, 0.5f, 0.5f, 1}, {5.5f, 0.5f, 0.5f, 1}};
+  const ExportStats st = ExportStations(VoxelCaseStations(true), VoxelCaseLoad, dir + "/v.ply", o);
+  EXPECT_EQ(st.points_read, 9u);
+  EXPECT_EQ(st.points_written, 5u);
+  EXPECT_EQ(st.per_station_written, (std::vector<size_t>{3, 2}));
+  const std::string s = Slurp(dir + "/v.ply");
+  const PlyHeader h = ParsePly(s);
+  ASSERT_EQ(h.count, expected.size());
+  ASSERT_EQ(s.size(), h.data_offset + expected.size() * 16);
+  for (size_t i = 0; i < expected.size(); ++i) {
+    const size_t off = h.data_offset + i * 16;
+    EXPECT_EQ(At<float>(s, off), expected[i][0]) << "point " << i;
+    EXPECT_EQ(At<float>(s, off + 4), expected[i][1]) << "point " << i;
+    EXPECT_EQ(At<float>(s, off + 8), expected[i][2]) << "point " << i;
+    EXPECT_EQ(At<uint8_t>(s, off + 15), expected[i][3]) << "point " << i;
+  }
+
+  // The other formats keep the same points.
+  std::string xyz_expected;
+  for (const auto& e : expected) {
+    char line[128];
+    std::snprintf(line, sizeof(line), "%.4f %.4f %.4f %s\n", e[0], e[1], e[2], e[3] == 0 ? "200 0 0" : "0 0 200");
+    xyz_expected += line;
+  }
+  ExportStations(VoxelCaseStations(true), VoxelCaseLoad, dir + "/v.xyz", o);
+  EXPECT_EQ(Slurp(dir + "/v.xyz"), xyz_expected);
+  ExportStations(VoxelCaseStations(true), VoxelCaseLoad, dir + "/v.pcd", o);
+  const std::string pcd = Slurp(dir + "/v.pcd");
+  const size_t pcd_data = pcd.find("DATA binary\n") + std::strlen("DATA binary\n");
+  ASSERT_EQ(pcd.size(), pcd_data + expected.size() * 18);
+  ExportStations(VoxelCaseStations(true), VoxelCaseLoad, dir + "/v.las", o);
+  const std::string las = Slurp(dir + "/v.las");
+  ASSERT_EQ(las.size(), 375u + expected.size() * 36u);
+  const double offx = At<double>(las, 155), offz = At<double>(las, 171);
+  for (size_t i = 0; i < expected.size(); ++i) {
+    EXPECT_FLOAT_EQ(At<float>(pcd, pcd_data + i * 18), expected[i][0]) << "PCD point " << i;
+    EXPECT_EQ(At<uint16_t>(pcd, pcd_data + i * 18 + 16), expected[i][3]) << "PCD point " << i;
+    EXPECT_NEAR(At<int32_t>(las, 375 + i * 36) * 0.001 + offx, expected[i][0], 1e-6) << "LAS point " << i;
+    EXPECT_NEAR(At<int32_t>(las, 375 + i * 36 + 8) * 0.001 + offz, expected[i][2], 1e-6) << "LAS point " << i;
+    EXPECT_EQ(At<uint16_t>(las, 375 + i * 36 + 20), expected[i][3]) << "LAS point " << i;
+  }
+
+  // A tie goes to the station exported first.
+  const ExportStats rev = ExportStations(VoxelCaseStations(false), VoxelCaseLoad, dir + "/r.ply", o);
+  EXPECT_EQ(rev.per_station_written, (std::vector<size_t>{3, 2}));  // B: 2nd, 3rd, 4th; A: 1st, 4th
+  const std::string r = Slurp(dir + "/r.ply");
+  const size_t roff = ParsePly(r).data_offset + 1 * 16;
+  EXPECT_EQ(At<float>(r, roff + 8), 2.5f);
+  EXPECT_EQ(At<uint8_t>(r, roff + 15), 1);
+  // Nothing but the outputs and their matrices is left in the folder.
+  for (const auto& e : std::filesystem::directory_iterator(dir)) {
+    const std::string name = e.path().filename().string();
+    EXPECT_TRUE(name.find(".txt") != std::string::npos || name[0] != '.') << name;
+  }
 }
 
 TEST(Export, FailingExportLeavesTheEarlierFile) {
