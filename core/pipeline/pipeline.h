@@ -132,6 +132,13 @@ class Session {
   // plane coarse); the rest is computed later when a pair asks for it.
   void PrepareStationFor(int index, const PipelineOptions& options, bool features, bool planes,
                          JobControl* job = nullptr);
+  // Grows a plane from point `point_index` of station `index` (GrowPlane with options.planes, after
+  // preparing the station's planes if needed) and adds it to the station's planes with the next free
+  // id, so the fine step and forced plane pairs can use it. When most (over half) of its full-cloud
+  // inliers already belong to one of the station's planes, nothing is added and that plane is returned
+  // with *added = false. Throws InputError naming the station and the point when no plane grows there.
+  Plane SeedPlane(int index, size_t point_index, const PipelineOptions& options, bool* added = nullptr,
+                  JobControl* job = nullptr);
   const StationData& Data(int index) const;
   PairResult RegisterPair(const std::string& target, const std::string& source,
                           const PipelineOptions& options, const PlaneChoices& choices = {},

@@ -292,6 +292,47 @@ void Session::PrepareStationFor(int index, const PipelineOptions& options, bool 
   ReportProgress(job, 1.0, "ready");
 }
 
+Plane Session::SeedPlane(int index, size_t point_index, const PipelineOptions& options, bool* added,
+                         JobControl* job) {
+  if (added) *added = false;
+  if (index < 0 || index >= static_cast<int>(impl_->data.size()))
+    throw InputError("no station with index " + std::to_string(index));
+  options.Check();
+  PrepareStationFor(index, options, false, true, SubJob(job, 0.0, 0.6).get());
+  std::lock_guard<std::mutex> lock(*impl_->locks[index]);
+  const Station& st = impl_->project.stations[index];
+  StationData& d = impl_->data[index];
+  int next_id = 0;
+  for (const Plane& p : d.planes) next_id = std::max(next_id, p.id + 1);
+  Plane grown;
+  try {
+    grown = GrowPlane(st.cloud, point_index, d.origin, next_id, options.planes, SubJob(job, 0.6, 0.95).get());
+  } catch (const InputError& e) {
+    throw InputError("station " + st.id + ": " + e.what());
+  }
+  // A plane the station already has: most of the grown plane's points are its inliers.
+  std::vector<uint32_t> mine = grown.inliers;
+  std::sort(mine.begin(), mine.end());
+  const Plane* best = nullptr;
+  size_t best_shared = 0;
+  for (const Plane& p : d.planes) {
+    size_t shared = 0;
+    for (uint32_t i : p.inliers) shared += std::binary_search(mine.begin(), mine.end(), i) ? 1 : 0;
+    if (shared > best_shared) {
+      best_shared = shared;
+      best = &p;
+    }
+  }
+  if (best && 2 * best_shared > mine.size()) {
+    ReportProgress(job, 1.0, "plane already known");
+    return *best;
+  }
+  d.planes.push_back(grown);
+  if (added) *added = true;
+  ReportProgress(job, 1.0, "plane added");
+  return grown;
+}
+
 PairResult Session::RegisterPair(const std::string& target, const std::string& source,
                                  const PipelineOptions& options, const PlaneChoices& choices, JobControl* job) {
   options.Check();

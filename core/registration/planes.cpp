@@ -13,11 +13,19 @@
 // normal is within 10 degrees of the station's z axis (up or down); "vertical" means the normal is
 // within 10 degrees of the station's xy plane (a wall). Planes are sorted by inlier count (most
 // first), ties by centroid, and numbered 0, 1, ... in that order.
+//
+// Planes grown from a seed point (GrowPlane) use the same working cloud and normals: the seed's voxel
+// (or, when its neighbourhood is not flat or its plane misses the seed, the flattest voxel within the
+// normal radius whose plane passes through the seed) gives a first plane, fitted to the inliers of
+// its neighbourhood; then, until the patch stops changing (at most 8 rounds), the inliers of the
+// current plane over the whole cloud are split into connected patches and the seed's patch is refit.
+// The result is built and given full-cloud inliers exactly as an extracted plane.
 #include "core/registration/planes.h"
 
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numeric>
 #include <random>
 #include <sstream>
@@ -50,6 +58,8 @@ struct Working {
 };
 
 constexpr uint32_t kNoVoxel = ~0u;
+// Neighbourhoods flatter than this (lambda0 / sum) can seed a plane.
+constexpr float kPlanarCurvature = 0.05f;
 
 // Voxel centroids; voxels are numbered in key order (x, then y, then z). Non-finite points get no
 // voxel.
@@ -263,6 +273,85 @@ bool FitVoxels(const std::vector<uint32_t>& vox, const std::vector<Eigen::Vector
   return planes_detail::FitPlane(vox.size(), [&](size_t i) { return pts[vox[i]].cast<double>(); }, fit);
 }
 
+// A found patch as a Plane: the fit oriented towards the origin, the patch's voxel count, rms,
+// area (occupied cells of `area_cell` on the plane), convex outline and labels. Inliers and colour
+// come from AssignFullCloudInliers.
+Plane BuildPlane(const planes_detail::PlaneFit& fit, const std::vector<uint32_t>& voxels,
+                 const std::vector<Eigen::Vector3f>& pts, const Eigen::Vector3d& origin, double area_cell, int id) {
+  const double cos_label = std::cos(kLabelAngleDeg * kDeg), sin_label = std::sin(kLabelAngleDeg * kDeg);
+  Plane pl;
+  pl.id = id;
+  Eigen::Vector3d n = fit.normal;
+  if (n.dot(origin - fit.centroid) < 0) n = -n;
+  pl.normal = n;
+  pl.centroid = fit.centroid;
+  pl.offset = -n.dot(fit.centroid);
+  pl.inlier_count = voxels.size();
+  double ss = 0;
+  Eigen::Vector3d e1, e2;
+  planes_detail::PlaneBasis(n, &e1, &e2);
+  std::vector<Eigen::Vector2d> uv;
+  uv.reserve(voxels.size());
+  CellMap cells;
+  cells.Reserve(voxels.size());
+  const double inv = 1.0 / area_cell;
+  for (uint32_t v : voxels) {
+    const Eigen::Vector3d p = pts[v].cast<double>();
+    const double dist = pl.SignedDistance(p);
+    ss += dist * dist;
+    const Eigen::Vector3d q = p - pl.centroid;
+    uv.emplace_back(q.dot(e1), q.dot(e2));
+    cells.Insert(PackCell(static_cast<int64_t>(std::floor(uv.back().x() * inv)),
+                          static_cast<int64_t>(std::floor(uv.back().y() * inv)), 0),
+                 0);
+  }
+  pl.rms_m = std::sqrt(ss / voxels.size());
+  pl.area_m2 = cells.size() * area_cell * area_cell;
+  for (const Eigen::Vector2d& h : planes_detail::ConvexHull2D(std::move(uv)))
+    pl.outline.push_back(pl.centroid + h.x() * e1 + h.y() * e2);
+  const double az = std::abs(n.z());
+  pl.horizontal = az >= cos_label;
+  pl.vertical = az <= sin_label;
+  return pl;
+}
+
+// Full-cloud inliers: points whose voxel is labelled with a plane (an index into *planes, -1 for
+// none) and that lie within `thr` of it, in increasing point order; the planes' mean colours.
+void AssignFullCloudInliers(const Cloud& cloud, const Working& w, const std::vector<int>& label, double thr,
+                            int threads, std::vector<Plane>* planes_out) {
+  std::vector<Plane>& planes = *planes_out;
+  const size_t n = cloud.size();
+  const int chunks = std::max(1, threads);
+  std::vector<std::vector<std::pair<uint32_t, uint32_t>>> part(chunks);
+  ParallelFor(n, chunks, [&](size_t b, size_t e, int t) {
+    auto& out = part[t];
+    for (size_t i = b; i < e; ++i) {
+      const uint32_t v = w.voxel_of_point[i];
+      if (v == kNoVoxel) continue;
+      const int l = label[v];
+      if (l < 0) continue;
+      if (std::abs(planes[l].SignedDistance(cloud.positions[i].cast<double>())) <= thr)
+        out.emplace_back(static_cast<uint32_t>(l), static_cast<uint32_t>(i));
+    }
+  });
+  std::vector<size_t> counts(planes.size(), 0);
+  for (const auto& p : part)
+    for (const auto& li : p) ++counts[li.first];
+  for (size_t k = 0; k < planes.size(); ++k) planes[k].inliers.reserve(counts[k]);
+  std::vector<Eigen::Vector3d> csum(planes.size(), Eigen::Vector3d::Zero());
+  for (const auto& p : part)
+    for (const auto& li : p) {
+      planes[li.first].inliers.push_back(li.second);
+      if (cloud.HasColors()) {
+        const Rgb& c = cloud.colors[li.second];
+        csum[li.first] += Eigen::Vector3d(c[0], c[1], c[2]);
+      }
+    }
+  if (cloud.HasColors())
+    for (size_t k = 0; k < planes.size(); ++k)
+      if (!planes[k].inliers.empty()) planes[k].mean_color = (csum[k] / planes[k].inliers.size()).cast<float>();
+}
+
 }  // namespace
 
 void PlaneOptions::Check() const {
@@ -338,7 +427,7 @@ std::vector<Plane> ExtractPlanes(const Cloud& cloud, const Eigen::Vector3d& orig
     // Seeds: planar points of the pool.
     seeds.clear();
     for (uint32_t i : pool)
-      if (w.curvature[i] < 0.05f) seeds.push_back(i);
+      if (w.curvature[i] < kPlanarCurvature) seeds.push_back(i);
     if (seeds.size() < 3) break;
     // Score sample drawn from the pool.
     sample.clear();
@@ -444,78 +533,157 @@ std::vector<Plane> ExtractPlanes(const Cloud& cloud, const Eigen::Vector3d& orig
   });
   if (order.size() > static_cast<size_t>(options.max_planes)) order.resize(options.max_planes);
   planes.resize(order.size());
-  const double cos_label = std::cos(kLabelAngleDeg * kDeg), sin_label = std::sin(kLabelAngleDeg * kDeg);
   for (size_t k = 0; k < order.size(); ++k) {
     const Found& f = found[order[k]];
-    Plane& pl = planes[k];
-    pl.id = static_cast<int>(k);
-    Eigen::Vector3d n = f.fit.normal;
-    if (n.dot(origin - f.fit.centroid) < 0) n = -n;
-    pl.normal = n;
-    pl.centroid = f.fit.centroid;
-    pl.offset = -n.dot(f.fit.centroid);
-    pl.inlier_count = f.voxels.size();
-    double ss = 0;
-    Eigen::Vector3d e1, e2;
-    planes_detail::PlaneBasis(n, &e1, &e2);
-    std::vector<Eigen::Vector2d> uv;
-    uv.reserve(f.voxels.size());
-    CellMap cells;
-    cells.Reserve(f.voxels.size());
-    const double inv = 1.0 / area_cell;
-    for (uint32_t v : f.voxels) {
-      const Eigen::Vector3d p = w.pts[v].cast<double>();
-      const double dist = pl.SignedDistance(p);
-      ss += dist * dist;
-      const Eigen::Vector3d q = p - pl.centroid;
-      uv.emplace_back(q.dot(e1), q.dot(e2));
-      cells.Insert(PackCell(static_cast<int64_t>(std::floor(uv.back().x() * inv)),
-                            static_cast<int64_t>(std::floor(uv.back().y() * inv)), 0),
-                   0);
-      label[v] = static_cast<int>(k);
-    }
-    pl.rms_m = std::sqrt(ss / f.voxels.size());
-    pl.area_m2 = cells.size() * area_cell * area_cell;
-    for (const Eigen::Vector2d& h : planes_detail::ConvexHull2D(std::move(uv)))
-      pl.outline.push_back(pl.centroid + h.x() * e1 + h.y() * e2);
-    const double az = std::abs(n.z());
-    pl.horizontal = az >= cos_label;
-    pl.vertical = az <= sin_label;
+    planes[k] = BuildPlane(f.fit, f.voxels, w.pts, origin, area_cell, static_cast<int>(k));
+    for (uint32_t v : f.voxels) label[v] = static_cast<int>(k);
   }
-
-  // Full-cloud inliers: points whose voxel belongs to a patch and that lie within the threshold.
-  const size_t n = cloud.size();
-  const int chunks = std::max(1, threads);
-  std::vector<std::vector<std::pair<uint32_t, uint32_t>>> part(chunks);
-  ParallelFor(n, chunks, [&](size_t b, size_t e, int t) {
-    auto& out = part[t];
-    for (size_t i = b; i < e; ++i) {
-      const uint32_t v = w.voxel_of_point[i];
-      if (v == kNoVoxel) continue;
-      const int l = label[v];
-      if (l < 0) continue;
-      if (std::abs(planes[l].SignedDistance(cloud.positions[i].cast<double>())) <= thr)
-        out.emplace_back(static_cast<uint32_t>(l), static_cast<uint32_t>(i));
-    }
-  });
-  std::vector<size_t> counts(planes.size(), 0);
-  for (const auto& p : part)
-    for (const auto& li : p) ++counts[li.first];
-  for (size_t k = 0; k < planes.size(); ++k) planes[k].inliers.reserve(counts[k]);
-  std::vector<Eigen::Vector3d> csum(planes.size(), Eigen::Vector3d::Zero());
-  for (const auto& p : part)
-    for (const auto& li : p) {
-      planes[li.first].inliers.push_back(li.second);
-      if (cloud.HasColors()) {
-        const Rgb& c = cloud.colors[li.second];
-        csum[li.first] += Eigen::Vector3d(c[0], c[1], c[2]);
-      }
-    }
-  if (cloud.HasColors())
-    for (size_t k = 0; k < planes.size(); ++k)
-      if (!planes[k].inliers.empty()) planes[k].mean_color = (csum[k] / planes[k].inliers.size()).cast<float>();
+  AssignFullCloudInliers(cloud, w, label, thr, threads, &planes);
   ReportProgress(job, 1.0, "planes: done");
   return planes;
+}
+
+namespace {
+
+std::string PointName(size_t index, const Eigen::Vector3f& p) {
+  std::ostringstream os;
+  os.setf(std::ios::fixed);
+  os.precision(3);
+  os << "point " << index << " (" << p.x() << ", " << p.y() << ", " << p.z() << ")";
+  return os.str();
+}
+
+}  // namespace
+
+Plane GrowPlane(const Cloud& cloud, size_t seed_index, const Eigen::Vector3d& origin, int id,
+                const PlaneOptions& options, JobControl* job) {
+  options.Check();
+  if (!origin.allFinite()) throw InputError("plane from a seed point: scanner origin is not finite");
+  if (seed_index >= cloud.size())
+    throw InputError("point " + std::to_string(seed_index) + " is out of range: the cloud has " +
+                     std::to_string(cloud.size()) + " points");
+  const Eigen::Vector3f seed = cloud.positions[seed_index];
+  const std::string name = PointName(seed_index, seed);
+  if (!seed.allFinite()) throw InputError(name + " is not a finite point: no plane can grow from it");
+  const int threads = planes_detail::ResolveThreads(options.threads);
+  ReportProgress(job, 0.0, "plane from seed: subsampling");
+  Working w = Subsample(cloud, options.voxel_m, threads);
+  CheckCancel(job);
+  ReportProgress(job, 0.2, "plane from seed: normals");
+  const double radius = std::max(options.normal_radius_m, options.voxel_m);
+  EstimateNormals(&w, radius, threads);
+  CheckCancel(job);
+
+  const size_t nv = w.pts.size();
+  const double thr = options.distance_threshold_m;
+  const float cos_agree = static_cast<float>(std::cos(options.normal_angle_deg * kDeg));
+  auto is_inlier = [&](uint32_t j, const Eigen::Vector3f& n, float d) {
+    const float dist = std::abs(n.dot(w.pts[j]) + d);
+    if (dist > thr) return false;
+    const Eigen::Vector3f& nj = w.normals[j];
+    if (nj.squaredNorm() == 0) return true;
+    return std::abs(nj.dot(n)) >= cos_agree;
+  };
+  // A voxel can start the plane when its neighbourhood is flat (as a RANSAC seed of ExtractPlanes)
+  // and the plane of that neighbourhood passes through the operator's point (so a point near an
+  // edge starts on its own side).
+  auto can_start = [&](uint32_t v) {
+    const Eigen::Vector3f& nv_ = w.normals[v];
+    return nv_.squaredNorm() > 0 && w.curvature[v] < kPlanarCurvature &&
+           std::abs(nv_.dot(seed - w.pts[v])) <= thr;
+  };
+  const uint32_t seed_voxel = w.voxel_of_point[seed_index];
+  uint32_t start = seed_voxel;
+  if (!can_start(start)) {
+    start = kNoVoxel;
+    const double r2 = radius * radius;
+    for (uint32_t v = 0; v < nv; ++v) {
+      if ((w.pts[v] - seed).cast<double>().squaredNorm() > r2 || !can_start(v)) continue;
+      if (start == kNoVoxel || w.curvature[v] < w.curvature[start]) start = v;
+    }
+    if (start == kNoVoxel) throw InputError(name + " lies on no plane: its neighbourhood is not flat");
+  }
+
+  // First plane: the start voxel's neighbourhood, restricted to the inliers of its own normal.
+  Eigen::Vector3f n = w.normals[start];
+  float d = -n.dot(w.pts[start]);
+  planes_detail::PlaneFit fit;
+  {
+    std::vector<uint32_t> near;
+    const double r2 = radius * radius;
+    for (uint32_t v = 0; v < nv; ++v)
+      if ((w.pts[v] - w.pts[start]).cast<double>().squaredNorm() <= r2 && is_inlier(v, n, d)) near.push_back(v);
+    if (FitVoxels(near, w.pts, &fit)) {
+      n = fit.normal.cast<float>();
+      d = static_cast<float>(-fit.normal.dot(fit.centroid));
+    }
+  }
+
+  // Grow: the inliers of the current plane, split into connected patches; the patch of the seed
+  // (or of the start voxel, or the nearest one) is refit, until its voxels stop changing.
+  constexpr int kMaxRounds = 8;
+  std::vector<uint32_t> current, inl;
+  std::vector<std::vector<uint32_t>> parts(threads);
+  bool have_fit = false;
+  for (int round = 0; round < kMaxRounds; ++round) {
+    CheckCancel(job);
+    ReportProgress(job, 0.4 + 0.5 * round / kMaxRounds, "plane from seed: growing");
+    ParallelFor(nv, threads, [&](size_t b, size_t e, int t) {
+      parts[t].clear();
+      for (size_t q = b; q < e; ++q)
+        if (is_inlier(static_cast<uint32_t>(q), n, d)) parts[t].push_back(static_cast<uint32_t>(q));
+    });
+    inl.clear();
+    for (auto& part : parts) {
+      inl.insert(inl.end(), part.begin(), part.end());
+      part.clear();
+    }
+    std::vector<Patch> patches = ConnectedPatches(inl, w.pts, options.connectivity_m);
+    if (patches.empty()) break;
+    size_t pick = patches.size();
+    for (uint32_t target : {seed_voxel, start}) {
+      for (size_t k = 0; k < patches.size() && pick == patches.size(); ++k)
+        if (std::binary_search(patches[k].voxels.begin(), patches[k].voxels.end(), target)) pick = k;
+      if (pick < patches.size()) break;
+    }
+    if (pick == patches.size()) {
+      double best = std::numeric_limits<double>::infinity();
+      for (size_t k = 0; k < patches.size(); ++k)
+        for (uint32_t v : patches[k].voxels) {
+          const double d2 = (w.pts[v] - seed).cast<double>().squaredNorm();
+          if (d2 < best) {
+            best = d2;
+            pick = k;
+          }
+        }
+    }
+    if (have_fit && patches[pick].voxels == current) break;
+    planes_detail::PlaneFit next;
+    if (!FitVoxels(patches[pick].voxels, w.pts, &next)) {
+      if (!have_fit) current = std::move(patches[pick].voxels);
+      break;
+    }
+    current = std::move(patches[pick].voxels);
+    fit = next;
+    have_fit = true;
+    n = fit.normal.cast<float>();
+    d = static_cast<float>(-fit.normal.dot(fit.centroid));
+  }
+  if (!have_fit || current.size() < static_cast<size_t>(options.min_points)) {
+    std::ostringstream os;
+    os << name << " lies on no plane large enough: the plane grown there has " << current.size()
+       << " points at the working resolution of " << options.voxel_m << " m (at least " << options.min_points
+       << " needed)";
+    throw InputError(os.str());
+  }
+  CheckCancel(job);
+  ReportProgress(job, 0.9, "plane from seed: outline");
+  std::vector<Plane> planes{BuildPlane(fit, current, w.pts, origin, 2.0 * options.voxel_m, id)};
+  std::vector<int> label(nv, -1);
+  for (uint32_t v : current) label[v] = 0;
+  AssignFullCloudInliers(cloud, w, label, thr, threads, &planes);
+  ReportProgress(job, 1.0, "plane from seed: done");
+  return std::move(planes[0]);
 }
 
 }  // namespace stationreg

@@ -1,5 +1,6 @@
 #pragma once
-// RANSAC plane segmentation: many planes per station, each a connected patch refit by least squares.
+// RANSAC plane segmentation: many planes per station, each a connected patch refit by least squares;
+// and single planes grown from a point the operator picks.
 #include <Eigen/Core>
 #include <string>
 #include <vector>
@@ -43,5 +44,16 @@ struct Plane {
 // Deterministic for the options' seed.
 std::vector<Plane> ExtractPlanes(const Cloud& cloud, const Eigen::Vector3d& origin,
                                  const PlaneOptions& options = {}, JobControl* job = nullptr);
+
+// A plane grown from one point chosen by the operator: fitted to the seed's neighbourhood, then grown
+// over the connected points (connectivity_m) within distance_threshold_m whose normals agree within
+// normal_angle_deg, refit until it settles. Same working resolution and outputs as ExtractPlanes
+// (inliers into the full cloud, normal oriented towards `origin`, outline, area, rms, colour,
+// horizontal/vertical); min_area_m2 is not applied (the operator asked for this plane), min_points is.
+// `id` is the caller's. Deterministic. Throws InputError naming the point (index and coordinates) when
+// the seed is out of range or not finite, its neighbourhood is not planar, or the grown patch has fewer
+// than min_points points at the working resolution.
+Plane GrowPlane(const Cloud& cloud, size_t seed_index, const Eigen::Vector3d& origin, int id,
+                const PlaneOptions& options = {}, JobControl* job = nullptr);
 
 }  // namespace stationreg
