@@ -16,6 +16,7 @@
 #include <filesystem>
 #include <functional>
 #include <iostream>
+#include <limits>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -26,6 +27,7 @@
 
 #include "core/common/atomic_file.h"
 #include "core/common/error.h"
+#include "core/common/resources.h"
 #include "core/io/project_io.h"
 #include "core/pipeline/export.h"
 #include "core/pipeline/pipeline.h"
@@ -102,11 +104,15 @@ class App {
   void CaptureScreenshot(const std::string& path);
 
   // Project.
-  void OpenProject(const std::string& path);
+  // Opens a project; `clouds` are added to it as new stations (files dropped together with it).
+  void OpenProject(const std::string& path, const std::vector<std::string>& clouds = {});
+  // `p` with a new station (S<k>) for each cloud file; `said` tells what was added.
+  static void AppendCloudStations(Project* p, const std::vector<std::string>& clouds, std::string* said);
   void ReplaceSession(Project project, const std::string& why);
   void StartPrepare();
   void SaveProjectTo(const std::string& path);
-  void AddStationFromCloud(const std::string& path);
+  void AddStationFromCloud(const std::string& path) { AddStationsFromClouds({path}); }
+  void AddStationsFromClouds(const std::vector<std::string>& paths);
   void RemoveStation(int index);
   void HandleDrops();
 
@@ -116,6 +122,11 @@ class App {
   Mat4 CurrentPose(int i) const;
   Mat4 DisplayPose(int i) const;
   void Export(const std::string& path);
+
+  // Plane picks in the 3D view.
+  void HandleViewClick(double x, double y);
+  void StartSeedPlane(int station, size_t point);
+  size_t NearestPoint(int station, const Vec3& local) const;
 
   // Jobs.
   void StartJob(const std::string& name, std::function<std::function<void()>(JobControl&)> work);
@@ -175,7 +186,8 @@ class App {
   bool lod_ = true;
   int lod_budget_ = 300000;
   float point_size_ = 2.0f;
-  int hand_target_plane_ = -1, hand_source_plane_ = -1;
+  bool view_press_ = false;  // a left press in the 3D view that may become a click
+  ImVec2 view_press_pos_{0, 0};
 
   // Script state.
   std::vector<ScriptCommand> script_;
@@ -259,11 +271,26 @@ int App::Run() {
       return 2;
     }
     scripted_ = true;
+    model_.on_log = [](const LogEntry& e) {
+      std::cout << (e.level == LogEntry::Level::kError     ? "error: "
+                    : e.level == LogEntry::Level::kWarning ? "warning: "
+                                                           : "log: ")
+                << e.text << std::endl;
+    };
   }
   recent_.Load();
   if (!InitWindow()) return 2;
   model_.Info("StationReg " STATIONREG_VERSION " ready; open a project (Project > Open) or drop one on the window");
-  if (!opt_.project.empty()) OpenProject(opt_.project);
+  if (!opt_.project.empty()) {
+    OpenProject(opt_.project);
+  } else if (!scripted_ && recent_.paths().empty()) {
+    // First start: the bundled sample, so there is something to look at and try.
+    const std::string sample = SampleProjectPath();
+    if (!sample.empty()) {
+      model_.Info("no project given and none opened before: opening the bundled sample " + sample);
+      OpenProject(sample);
+    }
+  }
   if (scripted_ && !popup_error_.empty()) ScriptFail(popup_error_);
   while (!quit_ && !glfwWindowShouldClose(win_)) Frame();
   if (scripted_ || frames_ > 0) {
@@ -462,7 +489,7 @@ void App::CancelAndJoin() {
 // ---------------------------------------------------------------------------------------------
 // Project
 
-void App::OpenProject(const std::string& path) {
+void App::OpenProject(const std::string& path, const std::vector<std::string>& clouds) {
   if (job_.running()) {
     ReportError("cannot open a project while '" + job_.name + "' runs", "wait for it or press Cancel");
     return;
@@ -482,7 +509,13 @@ void App::OpenProject(const std::string& path) {
   } catch (const std::exception& e) {
     model_.Log(LogEntry::Level::kWarning, std::string("recent projects not saved: ") + e.what());
   }
-  ReplaceSession(std::move(project), "opened " + path);
+  std::string said = "opened " + path;
+  if (!clouds.empty()) {
+    std::string added;
+    AppendCloudStations(&project, clouds, &added);
+    said += "; " + added;
+  }
+  ReplaceSession(std::move(project), said);
 }
 
 void App::ReplaceSession(Project project, const std::string& why) {
@@ -563,7 +596,8 @@ void App::SaveProjectTo(const std::string& path) {
   }
 }
 
-void App::AddStationFromCloud(const std::string& path) {
+void App::AddStationsFromClouds(const std::vector<std::string>& paths) {
+  if (paths.empty()) return;
   if (job_.running()) {
     ReportError("cannot add a station while '" + job_.name + "' runs", "wait for it or press Cancel");
     return;
@@ -577,17 +611,25 @@ void App::AddStationFromCloud(const std::string& path) {
   } else {
     p.name = "Untitled";
   }
-  std::string id;
-  for (int k = int(p.stations.size()) + 1;; ++k) {
-    id = "S" + std::to_string(k);
-    if (p.FindStation(id) < 0) break;
+  std::string said;
+  AppendCloudStations(&p, paths, &said);
+  ReplaceSession(std::move(p), said);
+}
+
+void App::AppendCloudStations(Project* p, const std::vector<std::string>& clouds, std::string* said) {
+  for (const auto& path : clouds) {
+    std::string id;
+    for (int k = int(p->stations.size()) + 1;; ++k) {
+      id = "S" + std::to_string(k);
+      if (p->FindStation(id) < 0) break;
+    }
+    Station s;
+    s.id = id;
+    s.source.kind = CloudSource::Kind::kFile;
+    s.source.path = fs::absolute(path).lexically_normal().string();
+    p->stations.push_back(std::move(s));
+    *said += (said->empty() ? "added station " : ", station ") + id + " from " + path;
   }
-  Station s;
-  s.id = id;
-  s.source.kind = CloudSource::Kind::kFile;
-  s.source.path = fs::absolute(path).lexically_normal().string();
-  p.stations.push_back(std::move(s));
-  ReplaceSession(std::move(p), "added station " + id + " from " + path);
 }
 
 void App::RemoveStation(int index) {
@@ -612,14 +654,25 @@ void App::HandleDrops() {
   if (drops_.empty()) return;
   std::vector<std::string> drops;
   drops.swap(drops_);
+  // A project first (the clouds dropped with it are added to it), then all clouds in one step.
+  std::vector<std::string> projects, clouds;
   for (const auto& d : drops) {
     if (EndsWithI(d, ".json")) {
-      OpenProject(d);
+      projects.push_back(d);
     } else if (IsCloudFile(d)) {
-      AddStationFromCloud(d);
+      clouds.push_back(d);
     } else {
       ReportError("cannot open '" + d + "'", "drop a project file (.stationreg.json) or a cloud (.ply, .pcd, .xyz)");
     }
+  }
+  if (projects.size() > 1) {
+    ReportError("several project files dropped at once", "drop one project file (with cloud files to add to it, if any)");
+    return;
+  }
+  if (!projects.empty()) {
+    OpenProject(projects[0], clouds);
+  } else {
+    AddStationsFromClouds(clouds);
   }
 }
 
@@ -740,6 +793,94 @@ void App::ApplyStep(const RegistrationStep& step, bool forward) {
   MarkSync();
 }
 
+// ---------------------------------------------------------------------------------------------
+// Plane picks
+
+void App::HandleViewClick(double x, double y) {
+  if (!session_) return;
+  const Scene::Pick pk = scene_.PickPoint(x, y, std::max(4.0, double(point_size_) + 2.0));
+  if (pk.station < 0 || pk.station >= int(model_.stations().size())) {
+    model_.Log(LogEntry::Level::kWarning, Fmt("no point under the cursor at (%.0f, %.0f)", x, y));
+    return;
+  }
+  const std::string& id = model_.stations()[pk.station].id;
+  const bool is_target = id == model_.target(), is_source = id == model_.source();
+  if (!is_target && !is_source) {
+    model_.Log(LogEntry::Level::kWarning,
+               "the point picked belongs to " + id + ", which is not in the selected pair " + model_.source() +
+                   " -> " + model_.target() + ": select the pair in the Registration panel first");
+    return;
+  }
+  if (model_.click_mode == ClickMode::kSeedPlane) {
+    StartSeedPlane(pk.station, pk.point);
+    return;
+  }
+  if (pk.plane < 0 || pk.station >= int(planes_.size()) || pk.plane >= int(planes_[pk.station].size())) {
+    model_.Log(LogEntry::Level::kWarning,
+               Fmt("point %zu of %s lies on none of its planes: grow one there (seed-plane mode, key G)", pk.point,
+                   id.c_str()));
+    return;
+  }
+  const int plane_id = planes_[pk.station][pk.plane].id;
+  const int k = model_.PickPlane(is_target, plane_id);
+  std::string msg = Fmt("picked plane %d of the %s %s", plane_id, is_target ? "target" : "source", id.c_str());
+  const PairResult* r = model_.LatestFine();
+  if (k >= 0 && r && r->fine) {
+    const PlanePair& pp = r->fine->plane_pairs[k];
+    msg += Fmt(": candidate pair #%d (T%d/S%d, %.2f deg, %.3f m, %s)", k, pp.target_plane, pp.source_plane, pp.angle_deg,
+               pp.offset_m, pp.used ? "used" : pp.rejected ? "rejected" : "not used");
+  } else {
+    msg += ": in no candidate pair";
+  }
+  if (model_.hand_target_plane >= 0 && model_.hand_source_plane >= 0)
+    msg += Fmt("; T%d and S%d can be paired by hand", model_.hand_target_plane, model_.hand_source_plane);
+  model_.Info(msg);
+  MarkSync();
+}
+
+void App::StartSeedPlane(int station, size_t point) {
+  if (!session_ || station < 0 || station >= int(session_->project().stations.size())) return;
+  Session* session = session_.get();
+  const std::string id = session->project().stations[station].id;
+  const PipelineOptions options = options_;
+  StartJob("growing a plane on " + id + " from point " + std::to_string(point),
+           [this, session, station, point, options, id](JobControl& job) -> std::function<void()> {
+             auto added = std::make_shared<bool>(false);
+             auto plane = std::make_shared<Plane>(session->SeedPlane(station, point, options, added.get(), &job));
+             return [this, session, station, added, plane, id]() {
+               if (session != session_.get()) return;
+               if (station >= int(planes_.size())) return;
+               if (*added) {
+                 planes_[station].push_back(*plane);
+                 scene_.SetPlanes(station, planes_[station]);
+                 model_.Info(Fmt("plane %d grown on %s: %zu points, %.2f m2, rms %.4f m, %s", plane->id, id.c_str(),
+                                 plane->inliers.size(), plane->area_m2, plane->rms_m,
+                                 plane->horizontal ? "horizontal" : plane->vertical ? "vertical" : "oblique"));
+               } else {
+                 model_.Info(Fmt("the point lies on plane %d of %s already", plane->id, id.c_str()));
+               }
+               model_.show_planes = true;
+               if (id == model_.target() || id == model_.source()) model_.PickPlane(id == model_.target(), plane->id);
+               MarkSync();
+             };
+           });
+}
+
+size_t App::NearestPoint(int station, const Vec3& local) const {
+  const Cloud& c = session_->project().stations.at(station).cloud;
+  if (c.empty()) throw InputError("station " + session_->project().stations[station].id + " has no points");
+  size_t best = 0;
+  double bd = std::numeric_limits<double>::infinity();
+  for (size_t i = 0; i < c.size(); ++i) {
+    const double d = (c.positions[i].cast<double>() - local).squaredNorm();
+    if (d < bd) {
+      bd = d;
+      best = i;
+    }
+  }
+  return best;
+}
+
 void App::Export(const std::string& path) {
   if (!session_) {
     ReportError("nothing to export", "open a project and register it first");
@@ -848,6 +989,10 @@ void App::SyncScene() {
         }
       }
     }
+    // Planes picked for pairing by hand: bright, whatever their pair state.
+    const int picked = i == ti ? model_.hand_target_plane : i == si ? model_.hand_source_plane : -1;
+    for (size_t q = 0; q < planes_[i].size(); ++q)
+      if (picked >= 0 && planes_[i][q].id == picked) styles[q] = {{255, 255, 255}, 0.6, true};
     scene_.SetPlaneStyles(i, styles);
   }
   const bool corner = fr && fr->fine && fr->fine->has_corner && model_.show_planes;
@@ -902,6 +1047,12 @@ void App::DrawProjectSection() {
   if (ImGui::Button("Add station...")) {
     browser_.Open("Add a station from a cloud file", FileBrowser::Mode::kOpen, {".ply", ".pcd", ".xyz"}, start,
                   [this](const std::string& p) { AddStationFromCloud(p); });
+  }
+  const std::string sample = SampleProjectPath();
+  if (!sample.empty()) {
+    ImGui::SameLine();
+    if (ImGui::Button("Sample")) OpenProject(sample);
+    if (ImGui::IsItemHovered()) ImGui::SetTooltip("open the bundled sample project (%s)", sample.c_str());
   }
   if (!recent_.paths().empty() && ImGui::TreeNode("Recent projects")) {
     std::string open;
@@ -979,6 +1130,19 @@ void App::DrawViewSection() {
   if (ImGui::Checkbox("normals", &model_.show_normals)) MarkSync();
   ImGui::SameLine();
   if (ImGui::Checkbox("correspondences", &model_.show_correspondences)) MarkSync();
+  ImGui::Text("click:");
+  int cm = int(model_.click_mode);
+  const char* click_names[] = {"navigate", "pick plane (P)", "grow plane (G)"};
+  for (int k = 0; k < 3; ++k) {
+    ImGui::SameLine();
+    if (ImGui::RadioButton(click_names[k], cm == k)) {
+      model_.click_mode = ClickMode(k);
+      if (model_.click_mode != ClickMode::kNavigate && !model_.show_planes) {
+        model_.show_planes = true;
+        MarkSync();
+      }
+    }
+  }
   ImGui::Text("source pose:");
   int pv = int(model_.pose_view);
   const char* names[] = {"current", "original", "coarse", "fine"};
@@ -1158,13 +1322,26 @@ void App::Draw3DView() {
     for (int b = 0; b < 3; ++b) {
       if (ImGui::IsItemHovered() && ImGui::IsMouseClicked(b)) scene_.MouseButton(b, true, mx, my, io.KeyCtrl, io.KeyShift);
     }
+    if (ImGui::IsItemHovered() && ImGui::IsMouseClicked(0)) {
+      view_press_ = true;
+      view_press_pos_ = io.MousePos;
+    }
     if (io.MouseDelta.x != 0 || io.MouseDelta.y != 0) scene_.MouseMove(mx, my);
     if (ImGui::IsItemHovered() && io.MouseWheel != 0) scene_.Scroll(io.MouseWheel, mx, my);
   }
   for (int b = 0; b < 3; ++b)
     if (ImGui::IsMouseReleased(b) && scene_.Interacting()) scene_.MouseButton(b, false, mx, my, io.KeyCtrl, io.KeyShift);
+  if (view_press_ && ImGui::IsMouseReleased(0)) {
+    // A press and release within a few pixels is a click (a pick); anything longer was a drag.
+    view_press_ = false;
+    const float dx = io.MousePos.x - view_press_pos_.x, dy = io.MousePos.y - view_press_pos_.y;
+    if (dx * dx + dy * dy <= 16 && model_.click_mode != ClickMode::kNavigate) HandleViewClick(mx, my);
+  }
   if (ImGui::IsItemHovered() && !io.WantTextInput) {
     if (ImGui::IsKeyPressed(ImGui::GetKeyIndex(ImGuiKey_Home))) scene_.ApplyCamera(CameraPreset::kFit);
+    if (ImGui::IsKeyPressed(ImGui::GetKeyIndex(ImGuiKey_Escape))) model_.click_mode = ClickMode::kNavigate;
+    if (ImGui::IsKeyPressed(GLFW_KEY_P)) model_.click_mode = ClickMode::kSelectPlane;
+    if (ImGui::IsKeyPressed(GLFW_KEY_G)) model_.click_mode = ClickMode::kSeedPlane;
   }
 
   // Labels of the matched plane pairs, drawn over the view.
@@ -1202,12 +1379,37 @@ void App::Draw3DView() {
         dl->AddText(ImVec2(origin.x + x + 10, origin.y + y - 8), IM_COL32(255, 60, 160, 255), "corner");
     }
   }
+  // Labels of the planes picked for pairing by hand.
+  if (model_.show_planes) {
+    for (int side = 0; side < 2; ++side) {
+      const int st = side == 0 ? ti : si;
+      const int id = side == 0 ? model_.hand_target_plane : model_.hand_source_plane;
+      if (st < 0 || id < 0 || st >= int(planes_.size())) continue;
+      for (const auto& p : planes_[st]) {
+        if (p.id != id) continue;
+        double x, y;
+        if (!scene_.WorldToView(Apply(DisplayPose(st), p.centroid), &x, &y)) break;
+        const std::string label = Fmt("picked %s%d", side == 0 ? "T" : "S", id);
+        dl->AddRectFilled(ImVec2(origin.x + x - 2, origin.y + y + 16), ImVec2(origin.x + x + 7 * label.size(), origin.y + y + 33),
+                          IM_COL32(0, 0, 0, 170));
+        dl->AddText(ImVec2(origin.x + x, origin.y + y + 17), IM_COL32(255, 255, 255, 255), label.c_str());
+        break;
+      }
+    }
+  }
   if (!session_) {
     dl->AddText(ImVec2(origin.x + 20, origin.y + 20), IM_COL32(200, 200, 200, 255),
                 "Open a project, or drop a project file or cloud files here.");
   }
+  const char* click_hint = model_.click_mode == ClickMode::kSelectPlane
+                               ? "click: pick a plane of the target or source (Esc: navigate)   "
+                           : model_.click_mode == ClickMode::kSeedPlane
+                               ? "click: grow a plane from the point (Esc: navigate)   "
+                               : "P: pick planes   G: grow a plane   ";
   dl->AddText(ImVec2(origin.x + 8, origin.y + h - 20), IM_COL32(180, 180, 180, 200),
-              "left drag: orbit   shift+left / middle: pan   right drag / wheel: zoom   Home: fit");
+              (std::string(click_hint) +
+               "left drag: orbit   shift+left / middle: pan   right drag / wheel: zoom   Home: fit")
+                  .c_str());
   ImGui::End();
 }
 
@@ -1467,17 +1669,19 @@ void App::DrawPlanePairsTab() {
         ImGui::EndCombo();
       }
     };
-    plane_combo("target##hand", planes_[ti], &hand_target_plane_);
+    plane_combo("target##hand", planes_[ti], &model_.hand_target_plane);
     ImGui::SameLine();
-    plane_combo("source##hand", planes_[si], &hand_source_plane_);
+    plane_combo("source##hand", planes_[si], &model_.hand_source_plane);
     ImGui::SameLine();
-    ImGui::BeginDisabled(hand_target_plane_ < 0 || hand_source_plane_ < 0);
-    if (ImGui::Button("pair by hand")) model_.ForcePlanePair(hand_target_plane_, hand_source_plane_);
+    ImGui::BeginDisabled(model_.hand_target_plane < 0 || model_.hand_source_plane < 0);
+    if (ImGui::Button("pair by hand")) model_.ForcePlanePair(model_.hand_target_plane, model_.hand_source_plane);
     ImGui::EndDisabled();
     ImGui::SameLine();
     ImGui::BeginDisabled(job_.running());
     if (ImGui::Button("re-run fine with these choices")) StartRegistration(Stage::kFine);
     ImGui::EndDisabled();
+    ImGui::TextDisabled("or pick them in the 3D view (click mode 'pick plane', key P); grow a missing plane from a point "
+                        "(key G)");
     std::string ch;
     for (const auto& [t, s] : model_.choices().forced) ch += Fmt(" forced T%d/S%d", t, s);
     for (const auto& [t, s] : model_.choices().rejected) ch += Fmt(" rejected T%d/S%d", t, s);
@@ -1635,6 +1839,80 @@ bool App::ExecuteScriptCommand(const ScriptCommand& c) {
                      want + "'" + (v.reason.empty() ? "" : " (" + v.reason + ")"),
                  3);
     }
+  } else if (n == "drop") {
+    for (const auto& f : c.args) drops_.push_back(f);
+    return false;
+  } else if (n == "click-mode") {
+    model_.click_mode = ParseClickMode(c.args[0]);
+    if (model_.click_mode != ClickMode::kNavigate) model_.show_planes = true;
+    MarkSync();
+  } else if (n == "click" || n == "click-point") {
+    need_session();
+    double x = 0, y = 0;
+    if (n == "click") {
+      x = std::stod(c.args[0]);
+      y = std::stod(c.args[1]);
+    } else {
+      const int i = model_.Find(c.args[0]);
+      if (i < 0) throw InputError("no station '" + c.args[0] + "'");
+      if (!model_.stations()[i].loaded) throw InputError("station " + c.args[0] + " is not loaded");
+      SyncScene();
+      scene_.Render(true);  // the camera's clipping range as drawn
+      const Vec3 local(std::stod(c.args[1]), std::stod(c.args[2]), std::stod(c.args[3]));
+      if (!scene_.WorldToView(Apply(DisplayPose(i), local), &x, &y) || x < 0 || y < 0 || x >= scene_.width() ||
+          y >= scene_.height())
+        throw InputError(n + ": the point is not in the view; set the camera first");
+    }
+    if (model_.click_mode == ClickMode::kNavigate)
+      throw InputError(n + " picks nothing in navigate mode: set click-mode select-plane or seed-plane first");
+    SyncScene();
+    HandleViewClick(x, y);
+    return !job_.running();
+  } else if (n == "seed-plane") {
+    need_session();
+    const int i = model_.Find(c.args[0]);
+    if (i < 0) throw InputError("no station '" + c.args[0] + "'");
+    if (!model_.stations()[i].loaded) throw InputError("station " + c.args[0] + " is not loaded");
+    StartSeedPlane(i, NearestPoint(i, Vec3(std::stod(c.args[1]), std::stod(c.args[2]), std::stod(c.args[3]))));
+    return false;
+  } else if (n == "select-plane-pair") {
+    const int k = std::stoi(c.args[0]);
+    const PairResult* r = model_.LatestFine();
+    if (!r || !r->fine || k < -1 || k >= int(r->fine->plane_pairs.size()))
+      throw InputError("select-plane-pair " + c.args[0] + ": no such pair in the latest fine result");
+    model_.selected_plane_pair = k;
+    if (k >= 0) {
+      model_.hand_target_plane = r->fine->plane_pairs[k].target_plane;
+      model_.hand_source_plane = r->fine->plane_pairs[k].source_plane;
+    }
+    MarkSync();
+  } else if (n == "pair-picked-planes") {
+    model_.PairPickedPlanes();
+    model_.Info(Fmt("planes T%d and S%d paired by hand for the next fine run", model_.hand_target_plane,
+                    model_.hand_source_plane));
+    MarkSync();
+  } else if (n == "expect-planes") {
+    const int i = model_.Find(c.args[0]);
+    if (i < 0) throw InputError("no station '" + c.args[0] + "'");
+    const int want = std::stoi(c.args[1]);
+    const int got = i < int(planes_.size()) ? int(planes_[i].size()) : 0;
+    if (got != want)
+      ScriptFail(opt_.script + ":" + std::to_string(c.line) + Fmt(": station %s has %d planes, expected %d",
+                                                                   c.args[0].c_str(), got, want),
+                 3);
+  } else if (n == "expect-picked-planes") {
+    const int t = std::stoi(c.args[0]), so = std::stoi(c.args[1]);
+    if (model_.hand_target_plane != t || model_.hand_source_plane != so)
+      ScriptFail(opt_.script + ":" + std::to_string(c.line) +
+                     Fmt(": picked planes are T%d/S%d, expected T%d/S%d", model_.hand_target_plane,
+                         model_.hand_source_plane, t, so),
+                 3);
+  } else if (n == "expect-selected-plane-pair") {
+    const int k = std::stoi(c.args[0]);
+    if (model_.selected_plane_pair != k)
+      ScriptFail(opt_.script + ":" + std::to_string(c.line) +
+                     Fmt(": selected plane pair is %d, expected %d", model_.selected_plane_pair, k),
+                 3);
   } else if (n == "quit") {
     quit_ = true;
     CancelAndJoin();

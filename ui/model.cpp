@@ -37,6 +37,22 @@ CameraPreset ParseCameraPreset(const std::string& s) {
   throw InputError("camera must be fit, top, front or side, got '" + s + "'");
 }
 
+ClickMode ParseClickMode(const std::string& s) {
+  if (s == "navigate") return ClickMode::kNavigate;
+  if (s == "select-plane") return ClickMode::kSelectPlane;
+  if (s == "seed-plane") return ClickMode::kSeedPlane;
+  throw InputError("click mode must be navigate, select-plane or seed-plane, got '" + s + "'");
+}
+
+const char* ClickModeName(ClickMode m) {
+  switch (m) {
+    case ClickMode::kNavigate: return "navigate";
+    case ClickMode::kSelectPlane: return "select-plane";
+    case ClickMode::kSeedPlane: return "seed-plane";
+  }
+  return "navigate";
+}
+
 std::vector<std::pair<int, int>> ImagePairs(const CoarseResult& coarse) {
   std::vector<std::pair<int, int>> pairs;
   for (const auto& m : coarse.image_matches) {
@@ -124,6 +140,7 @@ void Model::SelectPair(const std::string& target, const std::string& source) {
     highlighted_match = -1;
     match_filter.image_pair = -1;
     selected_plane_pair = -1;
+    hand_target_plane = hand_source_plane = -1;
   }
   target_ = target;
   source_ = source;
@@ -186,6 +203,36 @@ void Model::ForcePlanePair(int t, int s) {
     choices_.forced.emplace_back(t, s);
 }
 
+int Model::PickPlane(bool is_target, int plane_id) {
+  (is_target ? hand_target_plane : hand_source_plane) = plane_id;
+  selected_plane_pair = -1;
+  const PairResult* r = LatestFine();
+  if (!r || !r->fine) return -1;
+  const auto& pairs = r->fine->plane_pairs;
+  // Prefer the pair that also holds the other side's pick, then a used pair, then any.
+  const int other = is_target ? hand_source_plane : hand_target_plane;
+  int best = -1, best_rank = -1;
+  for (int k = 0; k < int(pairs.size()); ++k) {
+    const PlanePair& p = pairs[k];
+    if ((is_target ? p.target_plane : p.source_plane) != plane_id) continue;
+    const int rank = ((is_target ? p.source_plane : p.target_plane) == other ? 2 : 0) + (p.used ? 1 : 0);
+    if (rank > best_rank) {
+      best = k;
+      best_rank = rank;
+    }
+  }
+  selected_plane_pair = best;
+  return best;
+}
+
+void Model::PairPickedPlanes() {
+  if (hand_target_plane < 0 && hand_source_plane < 0)
+    throw InputError("no planes picked: pick a plane of " + target_ + " and one of " + source_);
+  if (hand_target_plane < 0) throw InputError("no plane of the target " + target_ + " picked");
+  if (hand_source_plane < 0) throw InputError("no plane of the source " + source_ + " picked");
+  ForcePlanePair(hand_target_plane, hand_source_plane);
+}
+
 bool Model::IsRejected(int t, int s) const {
   return std::find(choices_.rejected.begin(), choices_.rejected.end(), std::make_pair(t, s)) !=
          choices_.rejected.end();
@@ -193,6 +240,7 @@ bool Model::IsRejected(int t, int s) const {
 
 void Model::Log(LogEntry::Level level, const std::string& text) {
   log_.push_back({level, text});
+  if (on_log) on_log(log_.back());
   while (log_.size() > 2000) log_.pop_front();
 }
 

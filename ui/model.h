@@ -5,6 +5,7 @@
 // changes. It holds no GL or VTK object, so it is tested without a display.
 #include <array>
 #include <deque>
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
@@ -18,10 +19,15 @@ enum class ColourMode { kPhoto, kStation, kIntensity, kPlane };
 // Which pose the source of the selected pair is drawn at.
 enum class PoseView { kCurrent, kOriginal, kCoarse, kFine };
 enum class CameraPreset { kFit, kTop, kFront, kSide };
+// What a left click (press and release without dragging) does in the 3D view; dragging always
+// moves the camera.
+enum class ClickMode { kNavigate, kSelectPlane, kSeedPlane };
 
 ColourMode ParseColourMode(const std::string& s);  // photo|station|intensity|plane; throws InputError
 const char* ColourModeName(ColourMode m);
 CameraPreset ParseCameraPreset(const std::string& s);  // fit|top|front|side; throws InputError
+ClickMode ParseClickMode(const std::string& s);  // navigate|select-plane|seed-plane; throws InputError
+const char* ClickModeName(ClickMode m);
 
 struct StationView {
   std::string id;
@@ -103,12 +109,20 @@ class Model {
   void ForcePlanePair(int target_plane, int source_plane);
   void ClearPlaneChoices() { choices_ = {}; }
   bool IsRejected(int target_plane, int source_plane) const;
+  // The operator picked plane `plane_id` of the selected pair's target (is_target) or source: it
+  // becomes that side's plane for pairing by hand, and the latest fine result's candidate pair that
+  // holds it is selected (selected_plane_pair; -1 when no pair holds it). Returns the selected pair.
+  int PickPlane(bool is_target, int plane_id);
+  // Pairs the two hand-picked planes (ForcePlanePair); throws InputError naming the missing side.
+  void PairPickedPlanes();
 
   // Log (bounded; newest last).
   void Log(LogEntry::Level level, const std::string& text);
   void Info(const std::string& t) { Log(LogEntry::Level::kInfo, t); }
   void Error(const std::string& t) { Log(LogEntry::Level::kError, t); }
   const std::deque<LogEntry>& log() const { return log_; }
+  // Called with every new log entry (the script runner echoes the log to standard output).
+  std::function<void(const LogEntry&)> on_log;
 
   ColourMode colour_mode = ColourMode::kPhoto;
   PoseView pose_view = PoseView::kCurrent;
@@ -119,6 +133,9 @@ class Model {
   bool show_matches = false;  // the matches view is in front
   int highlighted_match = -1;  // index into the latest coarse result's image_matches
   int selected_plane_pair = -1;  // index into the latest fine result's plane_pairs
+  ClickMode click_mode = ClickMode::kNavigate;
+  // Planes (Plane::id) picked for pairing by hand, -1 = none.
+  int hand_target_plane = -1, hand_source_plane = -1;
 
  private:
   std::vector<StationView> stations_;

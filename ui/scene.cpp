@@ -468,6 +468,66 @@ void Scene::SetStation(int index, const Cloud& cloud, const std::vector<Plane>& 
   d.dirty = true;
 }
 
+void Scene::SetPlanes(int index, const std::vector<Plane>& planes) {
+  auto& d = *impl_;
+  auto it = d.stations.find(index);
+  if (it == d.stations.end()) return;
+  StationActors& s = it->second;
+  s.planes = planes;
+  const size_t n = s.positions.size();
+  s.plane_of_point.assign(n, -1);
+  for (size_t k = 0; k < planes.size(); ++k)
+    for (uint32_t i : planes[k].inliers)
+      if (i < n) s.plane_of_point[i] = int16_t(k);
+  if (d.mode == ColourMode::kPlane) d.Recolour(s);
+  d.BuildPlaneActors(s);
+  d.dirty = true;
+}
+
+Scene::Pick Scene::PickPoint(double x, double y, double radius_px) const {
+  const auto& d = *impl_;
+  Pick best;
+  if (!d.initialized || d.w <= 0 || d.h <= 0) return best;
+  vtkCamera* cam = d.renderer->GetActiveCamera();
+  d.renderer->ResetCameraClippingRange();
+  vtkMatrix4x4* vp = cam->GetCompositeProjectionTransformMatrix(double(d.w) / double(d.h), -1, 1);
+  Eigen::Matrix4d P;
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) P(r, c) = vp->GetElement(r, c);
+  // The points drawn under the cursor (their square covers it) win, front-most first; else the
+  // point nearest the cursor within the radius.
+  const double cover = std::max(1.0, 0.5 * d.point_size + 0.5);
+  const double r2 = radius_px * radius_px;
+  bool covered = false;
+  double best_depth = 2, best_d2 = r2;
+  for (const auto& [index, s] : d.stations) {
+    if (!s.visible) continue;
+    const Eigen::Matrix4f M = (P * s.pose).cast<float>();
+    for (size_t i = 0; i < s.positions.size(); ++i) {
+      const Eigen::Vector4f c = M * s.positions[i].homogeneous();
+      if (!(c.w() > 0)) continue;
+      const float iw = 1.0f / c.w();
+      const double depth = c.z() * iw;
+      if (depth < -1 || depth > 1) continue;
+      const double px = (c.x() * iw + 1.0) * 0.5 * d.w, py = (1.0 - c.y() * iw) * 0.5 * d.h;
+      const double dx = px - x, dy = py - y, dd = dx * dx + dy * dy;
+      if (dd > r2) continue;
+      const bool under = std::abs(dx) <= cover && std::abs(dy) <= cover;
+      if (covered && !under) continue;
+      if (under ? (covered && depth >= best_depth) : dd >= best_d2) continue;
+      covered = covered || under;
+      best_depth = depth;
+      best_d2 = dd;
+      best.station = index;
+      best.point = i;
+      best.plane = s.plane_of_point.empty() ? -1 : s.plane_of_point[i];
+      best.world = (s.pose * s.positions[i].cast<double>().homogeneous()).head<3>();
+      best.distance_px = std::sqrt(dd);
+    }
+  }
+  return best;
+}
+
 void Scene::SetStationVisible(int index, bool visible) {
   auto& d = *impl_;
   auto it = d.stations.find(index);

@@ -38,6 +38,9 @@ class Scene {
   // Adds or replaces station `index` (copies what it draws). `planes` give the plane colour mode.
   void SetStation(int index, const Cloud& cloud, const std::vector<Plane>& planes, int colour_index);
   void RemoveStation(int index);
+  // Replaces the planes drawn for station `index` (e.g. after the operator seeded one), keeping its
+  // points; plane styles given before keep their order.
+  void SetPlanes(int index, const std::vector<Plane>& planes);
   void SetStationVisible(int index, bool visible);
   void SetStationPose(int index, const Mat4& world_from_station);
   void SetColourMode(ColourMode mode);
@@ -75,6 +78,17 @@ class Scene {
   bool NeedsRefine() const;
   // The colour texture of the last render (GL name), 0 before the first.
   unsigned Texture() const;
+  struct Pick {
+    int station = -1;   // -1: no point under the cursor
+    size_t point = 0;   // index into the station's cloud
+    int plane = -1;     // index into the station's planes holding the point, -1 = none
+    Vec3 world = Vec3::Zero();
+    double distance_px = 0;  // from the cursor
+  };
+  // The visible point of the full clouds under view pixel (x, y) (origin top-left): the front-most
+  // of those whose drawn square covers it, else the nearest within `radius_px`; at the stations'
+  // current poses.
+  Pick PickPoint(double x, double y, double radius_px = 5) const;
   // World point to view pixels (origin top-left); false when behind the camera.
   bool WorldToView(const Vec3& world, double* x, double* y) const;
 

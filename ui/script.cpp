@@ -26,6 +26,9 @@ const std::map<std::string, Spec>& Specs() {
       {"undo", {0, 0}},          {"redo", {0, 0}},            {"orbit", {1, 2}},
       {"frames", {1, 1}},        {"screenshot", {1, 1}},      {"export", {1, 1}},
       {"save", {1, 1}},          {"quit", {0, 0}},            {"expect-status", {2, 3}},
+      {"click-mode", {1, 1}},    {"click", {2, 2}},           {"click-point", {4, 4}},
+      {"seed-plane", {4, 4}},    {"select-plane-pair", {1, 1}}, {"pair-picked-planes", {0, 0}},
+      {"drop", {1, 64}},         {"expect-planes", {2, 2}}, {"expect-picked-planes", {2, 2}}, {"expect-selected-plane-pair", {1, 1}},
   };
   return specs;
 }
@@ -98,7 +101,17 @@ std::vector<ScriptCommand> ParseScript(const std::string& text, const std::strin
         Fail(source, line, "pose expects original, coarse, fine or current, got '" + c.args[0] + "'");
       if ((n == "reject-plane-pair" || n == "force-plane-pair") && !(IsInt(c.args[0]) && IsInt(c.args[1])))
         Fail(source, line, n + " expects two plane ids");
-      if ((n == "highlight-match" || n == "frames") && !IsInt(c.args[0]))
+      if (n == "click-mode") ParseClickMode(c.args[0]);
+      if (n == "click" && !(IsNumber(c.args[0]) && IsNumber(c.args[1])))
+        Fail(source, line, "click expects X Y (view pixels)");
+      if ((n == "click-point" || n == "seed-plane") &&
+          !(IsNumber(c.args[1]) && IsNumber(c.args[2]) && IsNumber(c.args[3])))
+        Fail(source, line, n + " expects STATION X Y Z (metres, station frame)");
+      if ((n == "expect-planes" && !IsInt(c.args[1])) ||
+          (n == "expect-picked-planes" && !(IsInt(c.args[0]) && IsInt(c.args[1]))))
+        Fail(source, line, n + " expects integers");
+      if ((n == "highlight-match" || n == "frames" || n == "select-plane-pair" || n == "expect-selected-plane-pair") &&
+          !IsInt(c.args[0]))
         Fail(source, line, n + " expects an integer, got '" + c.args[0] + "'");
       if (n == "point-size" && !(IsNumber(c.args[0]) && std::stod(c.args[0]) > 0))
         Fail(source, line, "point-size expects a positive number, got '" + c.args[0] + "'");

@@ -13,6 +13,15 @@
 //   export FILE                  save FILE                      quit
 //   expect-status STATION STATUS (STATUS may be two words, e.g. `not registered`; a different
 //   status ends the program with exit code 3)
+//   drop FILE...                 (as if the files were dropped on the window: a project opens, clouds
+//                                 are added as stations)
+// Plane picks (as the operator does them with the mouse):
+//   click-mode navigate|select-plane|seed-plane   click X Y (a left click at view pixels)
+//   click-point STATION X Y Z  (a left click where that point of the station's frame is drawn)
+//   seed-plane STATION X Y Z   (grow a plane from the station's point nearest X Y Z, without the view)
+//   select-plane-pair N        pair-picked-planes (pair the picked target and source planes by hand)
+//   expect-planes STATION N    expect-picked-planes T S (-1: none)    expect-selected-plane-pair N
+//   (a different count or pick ends the program with exit code 3)
 #include <string>
 #include <vector>
 

@@ -14,6 +14,8 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "core/io/project_io.h"
+#include "core/pipeline/pipeline.h"
+#include "core/registration/planes.h"
 #include "tests/test_support.h"
 
 namespace fs = std::filesystem;
@@ -181,4 +183,185 @@ TEST(GuiScript, FailedExpectationEndsWithExitThreeNamingTheStatus) {
   const int rc = RunStationreg("gui " + SmallSite() + " --width 1024 --height 700 --script " + script, &out);
   EXPECT_EQ(rc, 3) << out;
   EXPECT_NE(out.find("is 'not registered'"), std::string::npos) << out;
+}
+
+namespace {
+
+// A point of `station` on the plane `plane` about `distance` from the scanner (horizontally), with
+// no point of the station above it, so the top view shows it unoccluded.
+bool OpenPointOnPlane(const stationreg::Cloud& cloud, const stationreg::Plane& plane, const Eigen::Vector3d& origin,
+                      double distance, Eigen::Vector3d* out) {
+  double best = 1e9;
+  for (uint32_t i : plane.inliers) {
+    const Eigen::Vector3d p = cloud.positions[i].cast<double>();
+    const double d = std::abs((p - origin).head<2>().norm() - distance);
+    if (d >= best) continue;
+    bool covered = false;
+    for (const auto& q : cloud.positions)
+      if ((q.head<2>().cast<double>() - p.head<2>()).norm() < 0.3 && q.z() > p.z() + 0.05) {
+        covered = true;
+        break;
+      }
+    if (covered) continue;
+    best = d;
+    *out = p;
+    if (d < 0.2) break;
+  }
+  return best < 1e9;
+}
+
+// The largest plane facing up (the ground the scanner stands on), or null.
+const stationreg::Plane* LargestUpPlane(const std::vector<stationreg::Plane>& planes) {
+  const stationreg::Plane* best = nullptr;
+  for (const auto& p : planes)
+    if (p.normal.z() > 0.95 && (!best || p.inliers.size() > best->inliers.size())) best = &p;
+  return best;
+}
+
+std::string Xyz(const Eigen::Vector3d& p) {
+  std::ostringstream os;
+  os.precision(9);
+  os << p.x() << " " << p.y() << " " << p.z();
+  return os.str();
+}
+
+}  // namespace
+
+TEST(GuiScript, PicksPlanesInTheViewPairsThemByHandAndGrowsAPlaneFromAPoint) {
+  REQUIRE_DISPLAY();
+  using stationreg::Plane;
+  const std::string project = SmallSite();
+  // What the window will compute for the two stations (the same Session code, default options).
+  stationreg::Session session(stationreg::LoadProject(project));
+  const stationreg::PipelineOptions options;
+  session.PrepareStationFor(0, options, false, true);
+  session.PrepareStationFor(1, options, false, true);
+  const auto& s1 = session.project().stations[0];
+  const auto& s2 = session.project().stations[1];
+  const auto& d1 = session.Data(0);
+  const auto& d2 = session.Data(1);
+  const Plane* g1 = LargestUpPlane(d1.planes);
+  const Plane* g2 = LargestUpPlane(d2.planes);
+  ASSERT_TRUE(g1 && g2) << "the simulated site has ground under both scanners";
+  Eigen::Vector3d p1, p2;
+  ASSERT_TRUE(OpenPointOnPlane(s1.cloud, *g1, d1.origin, 3.0, &p1));
+  ASSERT_TRUE(OpenPointOnPlane(s2.cloud, *g2, d2.origin, 3.0, &p2));
+
+  // A seed for a new plane: an up-facing surface on none of S1's planes, open to the sky.
+  std::vector<char> on_plane(s1.cloud.size(), 0);
+  for (const auto& pl : d1.planes)
+    for (uint32_t i : pl.inliers) on_plane[i] = 1;
+  Eigen::Vector3d seed;
+  bool have_seed = false;
+  int tries = 0;
+  for (size_t i = 0; i < s1.cloud.size() && !have_seed && tries < 400; i += 97) {
+    if (on_plane[i] || !s1.cloud.positions[i].allFinite()) continue;
+    ++tries;
+    try {
+      const Plane grown = stationreg::GrowPlane(s1.cloud, i, d1.origin, 999, options.planes);
+      if (grown.normal.z() < 0.9) continue;
+      size_t shared = 0;
+      for (uint32_t k : grown.inliers) shared += on_plane[k];
+      if (shared * 2 > grown.inliers.size()) continue;
+      Plane only;
+      only.inliers = grown.inliers;
+      if (OpenPointOnPlane(s1.cloud, only, s1.cloud.positions[i].cast<double>(), 0.0, &seed)) have_seed = true;
+    } catch (const stationreg::InputError&) {
+    }
+  }
+  ASSERT_TRUE(have_seed) << "no up-facing surface outside S1's planes found after " << tries << " tries";
+  const int n1 = int(d1.planes.size());
+
+  const std::string dir = ScratchDir("gui_picks");
+  const std::string script = WriteScript(
+      "picks.txt",
+      "select-pair S1 S2\n"
+      "run all\n"
+      "expect-status S2 fine\n"
+      "camera top\n"
+      "click-mode select-plane\n"
+      "visible S2 off\n"
+      "click-point S1 " + Xyz(p1) + "\n"
+      "expect-picked-planes " + std::to_string(g1->id) + " -1\n"
+      "visible S2 on\nvisible S1 off\n"
+      "click-point S2 " + Xyz(p2) + "\n"
+      "expect-picked-planes " + std::to_string(g1->id) + " " + std::to_string(g2->id) + "\n"
+      "pair-picked-planes\n"
+      "visible S1 on\n"
+      "screenshot " + dir + "/picked.png\n"
+      "run fine\n"
+      "expect-status S2 fine\n"
+      "export " + dir + "/hand.json\n"
+      "visible S2 off\n"
+      "click-mode seed-plane\n"
+      "click-point S1 " + Xyz(seed) + "\n"
+      "wait\n"
+      "expect-planes S1 " + std::to_string(n1 + 1) + "\n"
+      "expect-picked-planes " + std::to_string(n1) + " " + std::to_string(g2->id) + "\n"
+      "colour-mode plane\n"
+      "screenshot " + dir + "/seeded.png\n"
+      "click-point S1 " + Xyz(p1) + "\n"  // seeding on an extracted plane adds nothing
+      "wait\n"
+      "expect-planes S1 " + std::to_string(n1 + 1) + "\n"
+      "expect-picked-planes " + std::to_string(g1->id) + " " + std::to_string(g2->id) + "\n"
+      "quit\n");
+  std::string out;
+  const int rc = RunStationreg("gui " + project + " --width 1280 --height 800 --script " + script, &out);
+  ASSERT_EQ(rc, 0) << out;
+  // The hand pair went into the fine step.
+  std::ifstream rf(dir + "/hand.json");
+  ASSERT_TRUE(rf.good());
+  const nlohmann::json result = nlohmann::json::parse(rf);
+  bool found = false;
+  for (const auto& pp : result.at("pairs")[0].at("fine").at("plane_pair_list"))
+    if (pp.at("target_plane") == g1->id && pp.at("source_plane") == g2->id) found = pp.at("used").get<bool>();
+  EXPECT_TRUE(found) << "the hand-picked ground pair T" << g1->id << "/S" << g2->id << " was used";
+  EXPECT_TRUE(fs::exists(dir + "/picked.png"));
+  EXPECT_TRUE(fs::exists(dir + "/seeded.png"));
+}
+
+TEST(GuiScript, ClickInNavigateModeIsAScriptError) {
+  REQUIRE_DISPLAY();
+  const std::string script = WriteScript("navclick.txt", "camera top\nclick 300 200\nquit\n");
+  std::string out;
+  const int rc = RunStationreg("gui " + SmallSite() + " --width 1024 --height 700 --script " + script, &out);
+  EXPECT_EQ(rc, 2) << out;
+  EXPECT_NE(out.find("navigate mode"), std::string::npos) << out;
+}
+
+TEST(GuiScript, DroppedCloudFilesBecomeStationsAndABrokenOneIsNamed) {
+  REQUIRE_DISPLAY();
+  const std::string dir = ScratchDir("gui_drop");
+  // Two walls and a floor, as PCD and as XYZ.
+  std::ostringstream pts;
+  int n = 0;
+  for (int a = 0; a < 40; ++a)
+    for (int b = 0; b < 40; ++b) {
+      const double u = a * 0.1, v = b * 0.1;
+      pts << u << " " << v << " 0\n" << u << " 0 " << v << "\n" << "0 " << u << " " << v << "\n";
+      n += 3;
+    }
+  {
+    std::ofstream f(dir + "/corner.pcd");
+    f << "# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\n"
+         "COUNT 1 1 1\nWIDTH " << n << "\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS " << n << "\nDATA ascii\n"
+      << pts.str();
+  }
+  std::ofstream(dir + "/corner.xyz") << pts.str();
+  std::ofstream(dir + "/cut.ply") << "ply\nformat binary_little_endian 1.0\nelement vertex 1000\nproperty float x\n"
+                                     "property float y\nproperty float z\nend_header\n\x01\x02";
+  const std::string script = WriteScript("drop.txt", "drop " + dir + "/corner.pcd " + dir + "/corner.xyz " + dir +
+                                                         "/cut.ply\n"
+                                                         "expect-status S3 not registered\n"
+                                                         "expect-status S4 not registered\n"
+                                                         "expect-status S5 failed\n"
+                                                         "save " + dir + "/grown.stationreg.json\n"
+                                                         "quit\n");
+  std::string out;
+  const int rc = RunStationreg("gui " + SmallSite() + " --width 1024 --height 700 --script " + script, &out);
+  ASSERT_EQ(rc, 0) << out;
+  const stationreg::Project saved = stationreg::LoadProject(dir + "/grown.stationreg.json");
+  ASSERT_EQ(saved.stations.size(), 5u);
+  EXPECT_EQ(fs::path(saved.stations[2].source.path).filename(), "corner.pcd");
+  EXPECT_EQ(fs::path(saved.stations[4].source.path).filename(), "cut.ply");
 }

@@ -79,6 +79,15 @@ TEST(UiScript, RejectsBadArguments) {
   EXPECT_THROW(ParseScript("point-size -2\n"), InputError);
   EXPECT_THROW(ParseScript("reject-plane-pair a b\n"), InputError);
   EXPECT_NO_THROW(ParseScript("camera top\ncolour-mode plane\nshow-planes on\norbit 90 10\npose original\n"));
+  EXPECT_THROW(ParseScript("click-mode lasso\n"), InputError);
+  EXPECT_THROW(ParseScript("click 10\n"), InputError);
+  EXPECT_THROW(ParseScript("click-point S1 1 two 3\n"), InputError);
+  EXPECT_THROW(ParseScript("seed-plane S1 1 2\n"), InputError);
+  EXPECT_THROW(ParseScript("expect-planes S1 many\n"), InputError);
+  EXPECT_THROW(ParseScript("select-plane-pair first\n"), InputError);
+  EXPECT_NO_THROW(ParseScript("click-mode select-plane\nclick 120 80.5\nclick-point S1 1 -2 0.5\n"
+                              "seed-plane S2 0 0 -1.5\nselect-plane-pair 2\npair-picked-planes\n"
+                              "expect-planes S1 12\nexpect-picked-planes 3 -1\nexpect-selected-plane-pair -1\n"));
 }
 
 TEST(UiScript, MissingScriptFileIsAnInputError) {
@@ -168,6 +177,56 @@ TEST(UiModel, PlaneChoicesRejectAndForceAreExclusive) {
   // Choices belong to a pair: another pair starts clean.
   m.SelectPair("S2", "S3");
   EXPECT_TRUE(m.choices().rejected.empty());
+}
+
+TEST(UiModel, PickingAPlaneSelectsItsPairAndPairsPicksByHand) {
+  Model m;
+  m.SetProject(TwoStations());
+  RegistrationStep fine = Step("S1", "S2", 1);
+  FineResult f;
+  auto pair = [&](int t, int s, bool used) {
+    PlanePair p;
+    p.target_plane = t;
+    p.source_plane = s;
+    p.used = used;
+    f.plane_pairs.push_back(p);
+  };
+  pair(0, 0, true);   // #0
+  pair(1, 3, false);  // #1
+  pair(1, 2, true);   // #2
+  pair(4, 3, true);   // #3
+  fine.result.fine = f;
+  m.PushStep(fine);
+  // A target plane in two pairs: the used one is selected.
+  EXPECT_EQ(m.PickPlane(true, 1), 2);
+  EXPECT_EQ(m.selected_plane_pair, 2);
+  EXPECT_EQ(m.hand_target_plane, 1);
+  EXPECT_EQ(m.hand_source_plane, -1);
+  // Picking the source side of another pair with the target pick: the pair holding both wins.
+  EXPECT_EQ(m.PickPlane(false, 3), 1);
+  EXPECT_EQ(m.hand_source_plane, 3);
+  // A plane in no pair: nothing selected, still picked for pairing by hand.
+  EXPECT_EQ(m.PickPlane(false, 9), -1);
+  EXPECT_EQ(m.selected_plane_pair, -1);
+  m.PairPickedPlanes();
+  ASSERT_EQ(m.choices().forced.size(), 1u);
+  EXPECT_EQ(m.choices().forced[0], std::make_pair(1, 9));
+  // Another pair starts without picks, and pairing then names the missing side.
+  m.SelectPair("S2", "S3");
+  EXPECT_EQ(m.hand_target_plane, -1);
+  m.PickPlane(true, 5);
+  try {
+    m.PairPickedPlanes();
+    FAIL() << "pairing without a source plane must throw";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("source S3"), std::string::npos) << e.what();
+  }
+}
+
+TEST(UiModel, ClickModesParse) {
+  EXPECT_EQ(ParseClickMode("seed-plane"), ClickMode::kSeedPlane);
+  EXPECT_STREQ(ClickModeName(ClickMode::kSelectPlane), "select-plane");
+  EXPECT_THROW(ParseClickMode("lasso"), InputError);
 }
 
 TEST(UiModel, FilterMatchesByInlierAndImagePair) {
