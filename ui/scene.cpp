@@ -207,6 +207,36 @@ struct Scene::Impl {
     }
   }
 
+  // The box holding the 2nd to 98th percentile of the visible points along each world axis (from an
+  // even subsample), padded by 5 %; false when no point is visible.
+  bool RobustBounds(double b[6]) const {
+    std::array<std::vector<double>, 3> v;
+    const size_t total = Total();
+    if (total == 0) return false;
+    const size_t stride = std::max<size_t>(1, total / 200000);
+    for (const auto& [i, s] : stations) {
+      if (!s.visible) continue;
+      for (size_t k = 0; k < s.positions.size(); k += stride) {
+        if (!s.positions[k].allFinite()) continue;
+        const Eigen::Vector3d w = (s.pose * s.positions[k].cast<double>().homogeneous()).head<3>();
+        for (int a = 0; a < 3; ++a) v[a].push_back(w[a]);
+      }
+    }
+    if (v[0].empty()) return false;
+    for (int a = 0; a < 3; ++a) {
+      auto& x = v[a];
+      const size_t lo = x.size() / 50, hi = x.size() - 1 - x.size() / 50;
+      std::nth_element(x.begin(), x.begin() + lo, x.end());
+      const double l = x[lo];
+      std::nth_element(x.begin(), x.begin() + hi, x.end());
+      const double h = x[hi];
+      const double pad = 0.05 * (h - l) + 1e-3;
+      b[2 * a] = l - pad;
+      b[2 * a + 1] = h + pad;
+    }
+    return true;
+  }
+
   Ptr<vtkActor> PointActor(vtkPolyData* pd) {
     auto mapper = New<vtkPolyDataMapper>();
     mapper->SetInputData(pd);
@@ -671,7 +701,9 @@ void Scene::ApplyCamera(CameraPreset preset) {
   auto& d = *impl_;
   vtkCamera* cam = d.renderer->GetActiveCamera();
   double b[6];
-  d.renderer->ComputeVisiblePropBounds(b);
+  // Frame the bulk of the points: a few far, sparse returns (a distant facade, a lone pole) would
+  // otherwise shrink the site to the middle of the view.
+  if (!d.RobustBounds(b)) d.renderer->ComputeVisiblePropBounds(b);
   double c[3] = {0, 0, 0};
   if (b[0] <= b[1]) {
     for (int k = 0; k < 3; ++k) c[k] = 0.5 * (b[2 * k] + b[2 * k + 1]);
@@ -695,9 +727,9 @@ void Scene::ApplyCamera(CameraPreset preset) {
       cam->SetViewUp(0, 0, 1);
       break;
   }
-  d.renderer->ResetCamera();
-  // ResetCamera fits the bounding sphere; the box's corners are rarely all in view, so come closer.
-  cam->Zoom(1.5);
+  d.renderer->ResetCamera(b);
+  // ResetCamera fits the box's bounding sphere; its corners are rarely all in view, so come closer.
+  cam->Zoom(1.3);
   d.renderer->ResetCameraClippingRange();
   // A jump, not a motion: the next frame draws everything.
   d.camera_mtime_rendered = cam->GetMTime();
