@@ -926,6 +926,7 @@ void App::SyncScene() {
   for (int i = 0; i < int(st.size()); ++i) {
     if (!st[i].loaded) continue;
     scene_.SetStationVisible(i, st[i].visible);
+    scene_.SetStationColourMode(i, st[i].colour_mode);
     scene_.SetStationPose(i, DisplayPose(i));
   }
   scene_.SetColourMode(model_.colour_mode);
@@ -1066,9 +1067,10 @@ void App::DrawProjectSection() {
 void App::DrawStationsSection() {
   if (!ImGui::CollapsingHeader("Stations", ImGuiTreeNodeFlags_DefaultOpen)) return;
   auto& st = model_.stations();
-  if (ImGui::BeginTable("stations", 4, ImGuiTableFlags_RowBg | ImGuiTableFlags_BordersInnerH | ImGuiTableFlags_SizingStretchProp)) {
+  if (ImGui::BeginTable("stations", 5, ImGuiTableFlags_RowBg | ImGuiTableFlags_BordersInnerH | ImGuiTableFlags_SizingStretchProp)) {
     ImGui::TableSetupColumn("show", ImGuiTableColumnFlags_WidthFixed, 40);
     ImGui::TableSetupColumn("station");
+    ImGui::TableSetupColumn("colour", ImGuiTableColumnFlags_WidthFixed, 90);
     ImGui::TableSetupColumn("points");
     ImGui::TableSetupColumn("status");
     ImGui::TableHeadersRow();
@@ -1083,6 +1085,14 @@ void App::DrawStationsSection() {
                          ImVec2(12, 12));
       ImGui::SameLine();
       if (ImGui::Selectable(st[i].id.c_str(), selected_station_ == i)) selected_station_ = i;
+      ImGui::TableNextColumn();
+      // The station's own colour mode, or the view's.
+      int own = st[i].colour_mode ? int(*st[i].colour_mode) + 1 : 0;
+      ImGui::SetNextItemWidth(86);
+      if (ImGui::Combo("##colour", &own, "as view\0photo\0station\0intensity\0plane id\0")) {
+        st[i].colour_mode = own == 0 ? std::nullopt : std::optional<ColourMode>(ColourMode(own - 1));
+        MarkSync();
+      }
       ImGui::TableNextColumn();
       ImGui::Text("%zu", st[i].points);
       ImGui::TableNextColumn();
@@ -1839,6 +1849,12 @@ bool App::ExecuteScriptCommand(const ScriptCommand& c) {
                      want + "'" + (v.reason.empty() ? "" : " (" + v.reason + ")"),
                  3);
     }
+  } else if (n == "station-colour" || n == "station-color") {
+    const int i = model_.Find(c.args[0]);
+    if (i < 0) throw InputError("no station '" + c.args[0] + "'");
+    model_.stations()[i].colour_mode =
+        c.args[1] == "view" ? std::nullopt : std::optional<ColourMode>(ParseColourMode(c.args[1]));
+    MarkSync();
   } else if (n == "drop") {
     for (const auto& f : c.args) drops_.push_back(f);
     return false;

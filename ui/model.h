@@ -38,6 +38,7 @@ struct StationView {
   std::string status = "not loaded";
   std::string reason;
   Mat4 original_world_from_station = Mat4::Identity();  // as the project file had it
+  std::optional<ColourMode> colour_mode;  // this station's own colour mode; none = the view's
   bool had_pose = false;
 };
 

@@ -88,6 +88,7 @@ struct StationActors {
   std::vector<uint8_t> intensity;  // empty when the cloud has none
   std::vector<int16_t> plane_of_point;  // -1 = none
   std::array<unsigned char, 3> station_colour{200, 200, 200};
+  std::optional<ColourMode> own_mode;  // overrides the view's mode
   std::vector<Plane> planes;
   std::vector<PlaneStyle> plane_styles;
   std::vector<uint32_t> lod_subset;
@@ -143,7 +144,7 @@ struct Scene::Impl {
     for (size_t k = 0; k < n; ++k) {
       const size_t i = subset ? (*subset)[k] : k;
       unsigned char* o = out + 3 * k;
-      switch (mode) {
+      switch (s.own_mode.value_or(mode)) {
         case ColourMode::kPhoto:
           o[0] = s.photo[i][0];
           o[1] = s.photo[i][1];
@@ -585,7 +586,17 @@ void Scene::SetColourMode(ColourMode mode) {
   auto& d = *impl_;
   if (mode == d.mode) return;
   d.mode = mode;
-  for (auto& [i, s] : d.stations) d.Recolour(s);
+  for (auto& [i, s] : d.stations)
+    if (!s.own_mode) d.Recolour(s);
+  d.dirty = true;
+}
+
+void Scene::SetStationColourMode(int index, std::optional<ColourMode> mode) {
+  auto& d = *impl_;
+  auto it = d.stations.find(index);
+  if (it == d.stations.end() || it->second.own_mode == mode) return;
+  it->second.own_mode = mode;
+  d.Recolour(it->second);
   d.dirty = true;
 }
 

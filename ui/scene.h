@@ -5,6 +5,7 @@
 // camera moves and the full clouds once it rests.
 #include <array>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -44,6 +45,8 @@ class Scene {
   void SetStationVisible(int index, bool visible);
   void SetStationPose(int index, const Mat4& world_from_station);
   void SetColourMode(ColourMode mode);
+  // A station's own colour mode (none: the view's, SetColourMode).
+  void SetStationColourMode(int index, std::optional<ColourMode> mode);
   // Per plane (same order as the planes given to SetStation).
   void SetPlaneStyles(int index, const std::vector<PlaneStyle>& styles);
   void SetPlanesVisible(bool on);

@@ -28,7 +28,7 @@ const std::map<std::string, Spec>& Specs() {
       {"save", {1, 1}},          {"quit", {0, 0}},            {"expect-status", {2, 3}},
       {"click-mode", {1, 1}},    {"click", {2, 2}},           {"click-point", {4, 4}},
       {"seed-plane", {4, 4}},    {"select-plane-pair", {1, 1}}, {"pair-picked-planes", {0, 0}},
-      {"drop", {1, 64}},         {"expect-planes", {2, 2}}, {"expect-picked-planes", {2, 2}}, {"expect-selected-plane-pair", {1, 1}},
+      {"drop", {1, 64}},         {"station-colour", {2, 2}},  {"station-color", {2, 2}},         {"expect-planes", {2, 2}}, {"expect-picked-planes", {2, 2}}, {"expect-selected-plane-pair", {1, 1}},
   };
   return specs;
 }
@@ -96,6 +96,7 @@ std::vector<ScriptCommand> ParseScript(const std::string& text, const std::strin
       if (n == "visible") ParseOnOff(c, 1);
       if (n == "camera") ParseCameraPreset(c.args[0]);
       if (n == "colour-mode" || n == "color-mode") ParseColourMode(c.args[0]);
+      if ((n == "station-colour" || n == "station-color") && c.args[1] != "view") ParseColourMode(c.args[1]);
       if (n == "pose" && c.args[0] != "original" && c.args[0] != "coarse" && c.args[0] != "fine" &&
           c.args[0] != "current")
         Fail(source, line, "pose expects original, coarse, fine or current, got '" + c.args[0] + "'");

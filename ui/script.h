@@ -6,6 +6,7 @@
 //   wait                         show-planes on|off             show-matches on|off
 //   show-normals on|off          show-correspondences on|off    camera top|front|side|fit
 //   colour-mode photo|station|intensity|plane                   point-size N
+//   station-colour STATION view|photo|station|intensity|plane   (one station's own colour mode)
 //   lod on|off                   edl on|off                     pose original|coarse|fine|current
 //   reject-plane-pair T S        force-plane-pair T S           highlight-match N
 //   inliers-only on|off          visible STATION on|off         undo        redo

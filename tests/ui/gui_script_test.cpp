@@ -298,7 +298,7 @@ TEST(GuiScript, PicksPlanesInTheViewPairsThemByHandAndGrowsAPlaneFromAPoint) {
       "wait\n"
       "expect-planes S1 " + std::to_string(n1 + 1) + "\n"
       "expect-picked-planes " + std::to_string(n1) + " " + std::to_string(g2->id) + "\n"
-      "colour-mode plane\n"
+      "colour-mode plane\nstation-colour S2 station\n"
       "screenshot " + dir + "/seeded.png\n"
       "click-point S1 " + Xyz(p1) + "\n"  // seeding on an extracted plane adds nothing
       "wait\n"
@@ -352,6 +352,7 @@ TEST(GuiScript, DroppedCloudFilesBecomeStationsAndABrokenOneIsNamed) {
                                      "property float y\nproperty float z\nend_header\n\x01\x02";
   const std::string script = WriteScript("drop.txt", "drop " + dir + "/corner.pcd " + dir + "/corner.xyz " + dir +
                                                          "/cut.ply\n"
+                                                         "station-colour S3 intensity\n"
                                                          "expect-status S3 not registered\n"
                                                          "expect-status S4 not registered\n"
                                                          "expect-status S5 failed\n"

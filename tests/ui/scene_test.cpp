@@ -101,3 +101,49 @@ TEST_F(SceneTest, ProjectsTheCloudCentreIntoTheViewAfterFit) {
   scene.SetEdl(true);
   EXPECT_TRUE(scene.Render());
 }
+
+TEST_F(SceneTest, PicksTheFrontMostPointUnderTheCursorWithItsStationAndPlane) {
+  Scene scene;
+  scene.Initialize(320, 240);
+  // Station 0: a 1 m grid at z = 0; station 1: the same grid drawn 0.5 m higher through its pose.
+  Cloud ground = Grid(100);
+  Plane floor;
+  floor.id = 7;
+  for (uint32_t i = 0; i < ground.size(); ++i)
+    if (ground.positions[i].x() < 0.5f) floor.inliers.push_back(i);  // the left half
+  scene.SetStation(0, ground, {floor}, 0);
+  scene.SetStation(1, Grid(100), {}, 1);
+  scene.SetStationPose(1, MakeRigid(Mat3::Identity(), Vec3(0, 0, 0.5)));
+  scene.ApplyCamera(CameraPreset::kTop);
+  scene.Render();
+  double x = 0, y = 0;
+  ASSERT_TRUE(scene.WorldToView(Vec3(0.25, 0.5, 0.5), &x, &y));
+  Scene::Pick pk = scene.PickPoint(x, y);
+  EXPECT_EQ(pk.station, 1) << "seen from the top, the higher station is in front";
+  EXPECT_NEAR(pk.world.z(), 0.5, 1e-6);
+  EXPECT_EQ(pk.plane, -1);
+
+  scene.SetStationVisible(1, false);
+  scene.Render();
+  ASSERT_TRUE(scene.WorldToView(Vec3(0.25, 0.5, 0), &x, &y));
+  pk = scene.PickPoint(x, y);
+  ASSERT_EQ(pk.station, 0);
+  EXPECT_EQ(pk.plane, 0) << "the point is on the station's first plane";
+  EXPECT_NEAR(pk.world.x(), 0.25, 0.02);
+  EXPECT_NEAR(pk.world.y(), 0.5, 0.02);
+  ASSERT_TRUE(scene.WorldToView(Vec3(0.75, 0.5, 0), &x, &y));
+  EXPECT_EQ(scene.PickPoint(x, y).plane, -1) << "the right half is on no plane";
+  // A plane added later (grown by the operator) is found too.
+  Plane right = floor;
+  right.id = 8;
+  right.inliers.clear();
+  for (uint32_t i = 0; i < ground.size(); ++i)
+    if (ground.positions[i].x() >= 0.5f) right.inliers.push_back(i);
+  scene.SetPlanes(0, {floor, right});
+  EXPECT_EQ(scene.PickPoint(x, y).plane, 1);
+  // Far from every point: nothing.
+  EXPECT_EQ(scene.PickPoint(2, 2).station, -1);
+  // A station's own colour mode renders.
+  scene.SetStationColourMode(0, ColourMode::kPlane);
+  EXPECT_TRUE(scene.Render());
+}
