@@ -32,6 +32,7 @@
 #include <chrono>
 #include <cmath>
 #include <map>
+#include <thread>
 
 namespace stationreg::ui {
 namespace {
@@ -517,8 +518,8 @@ void Scene::SetPlanes(int index, const std::vector<Plane>& planes) {
 
 Scene::Pick Scene::PickPoint(double x, double y, double radius_px) const {
   const auto& d = *impl_;
-  Pick best;
-  if (!d.initialized || d.w <= 0 || d.h <= 0) return best;
+  Pick none;
+  if (!d.initialized || d.w <= 0 || d.h <= 0) return none;
   vtkCamera* cam = d.renderer->GetActiveCamera();
   d.renderer->ResetCameraClippingRange();
   vtkMatrix4x4* vp = cam->GetCompositeProjectionTransformMatrix(double(d.w) / double(d.h), -1, 1);
@@ -526,15 +527,24 @@ Scene::Pick Scene::PickPoint(double x, double y, double radius_px) const {
   for (int r = 0; r < 4; ++r)
     for (int c = 0; c < 4; ++c) P(r, c) = vp->GetElement(r, c);
   // The points drawn under the cursor (their square covers it) win, front-most first; else the
-  // point nearest the cursor within the radius.
+  // point nearest the cursor within the radius. Ties keep the earlier point, so the answer does not
+  // depend on how the search is split over threads.
   const double cover = std::max(1.0, 0.5 * d.point_size + 0.5);
   const double r2 = radius_px * radius_px;
-  bool covered = false;
-  double best_depth = 2, best_d2 = r2;
-  for (const auto& [index, s] : d.stations) {
-    if (!s.visible) continue;
-    const Eigen::Matrix4f M = (P * s.pose).cast<float>();
-    for (size_t i = 0; i < s.positions.size(); ++i) {
+  struct Best {
+    bool found = false, covered = false;
+    double depth = 2, d2 = 0;
+    int station = -1;
+    size_t point = 0;
+    // Whether a candidate beats this one.
+    bool Beaten(bool under, double depth_c, double d2_c) const {
+      if (!found) return true;
+      if (covered != under) return under;
+      return under ? depth_c < depth : d2_c < d2;
+    }
+  };
+  auto scan = [&](int station, const StationActors& s, const Eigen::Matrix4f& M, size_t b, size_t e, Best* best) {
+    for (size_t i = b; i < e; ++i) {
       const Eigen::Vector4f c = M * s.positions[i].homogeneous();
       if (!(c.w() > 0)) continue;
       const float iw = 1.0f / c.w();
@@ -544,19 +554,36 @@ Scene::Pick Scene::PickPoint(double x, double y, double radius_px) const {
       const double dx = px - x, dy = py - y, dd = dx * dx + dy * dy;
       if (dd > r2) continue;
       const bool under = std::abs(dx) <= cover && std::abs(dy) <= cover;
-      if (covered && !under) continue;
-      if (under ? (covered && depth >= best_depth) : dd >= best_d2) continue;
-      covered = covered || under;
-      best_depth = depth;
-      best_d2 = dd;
-      best.station = index;
-      best.point = i;
-      best.plane = s.plane_of_point.empty() ? -1 : s.plane_of_point[i];
-      best.world = (s.pose * s.positions[i].cast<double>().homogeneous()).head<3>();
-      best.distance_px = std::sqrt(dd);
+      if (!best->Beaten(under, depth, dd)) continue;
+      *best = Best{true, under, depth, dd, station, i};
     }
+  };
+  Best best;
+  const unsigned hc = std::max(1u, std::min(8u, std::thread::hardware_concurrency()));
+  for (const auto& [index, s] : d.stations) {
+    if (!s.visible || s.positions.empty()) continue;
+    const Eigen::Matrix4f M = (P * s.pose).cast<float>();
+    const size_t n = s.positions.size();
+    const size_t chunks = n < 200000 ? 1 : hc;
+    std::vector<Best> part(chunks);
+    std::vector<std::thread> pool;
+    const size_t step = (n + chunks - 1) / chunks;
+    for (size_t t = 1; t < chunks; ++t)
+      pool.emplace_back([&, t] { scan(index, s, M, std::min(n, t * step), std::min(n, (t + 1) * step), &part[t]); });
+    scan(index, s, M, 0, std::min(n, step), &part[0]);
+    for (auto& th : pool) th.join();
+    for (const Best& b : part)
+      if (b.found && best.Beaten(b.covered, b.depth, b.d2)) best = b;
   }
-  return best;
+  Pick pk;
+  if (!best.found) return pk;
+  const StationActors& s = d.stations.at(best.station);
+  pk.station = best.station;
+  pk.point = best.point;
+  pk.plane = s.plane_of_point.empty() ? -1 : s.plane_of_point[best.point];
+  pk.world = (s.pose * s.positions[best.point].cast<double>().homogeneous()).head<3>();
+  pk.distance_px = std::sqrt(best.d2);
+  return pk;
 }
 
 void Scene::SetStationVisible(int index, bool visible) {

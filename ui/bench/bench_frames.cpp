@@ -93,8 +93,8 @@ int main(int argc, char** argv) {
   glfwSwapInterval(0);
   std::printf("GL renderer: %s\n", reinterpret_cast<const char*>(glGetString(GL_RENDERER)));
   std::printf("view %dx%d, %d orbit frames per run, moving budget %zu points\n", width, height, frames, budget);
-  std::printf("%12s  %14s  %14s  %14s  %8s  %14s\n", "points", "LOD off ms/fr", "LOD on ms/fr", "rest frame ms",
-              "speed-up", "upload+1st ms");
+  std::printf("%12s  %14s  %14s  %14s  %8s  %14s  %10s\n", "points", "LOD off ms/fr", "LOD on ms/fr", "rest frame ms",
+              "speed-up", "upload+1st ms", "pick ms");
   {
     stationreg::ui::Scene scene;
     scene.Initialize(width, height);
@@ -130,7 +130,12 @@ int main(int argc, char** argv) {
           rest = scene.last_render_ms();
         }
       }
-      std::printf("%12zu  %14.1f  %14.1f  %14.1f  %7.1fx  %14.1f\n", n, ms[0], ms[1], rest, ms[0] / ms[1], first);
+      // A click in the view: the point under the centre of the view, over the full cloud.
+      const auto p0 = std::chrono::steady_clock::now();
+      const auto pick = scene.PickPoint(width / 2.0, height / 2.0);
+      const double pick_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - p0).count();
+      std::printf("%12zu  %14.1f  %14.1f  %14.1f  %7.1fx  %14.1f  %10.1f%s\n", n, ms[0], ms[1], rest, ms[0] / ms[1], first,
+                  pick_ms, pick.station < 0 ? " (nothing under the cursor)" : "");
       std::fflush(stdout);
     }
   }
