@@ -61,9 +61,70 @@ constexpr uint32_t kNoVoxel = ~0u;
 // Neighbourhoods flatter than this (lambda0 / sum) can seed a plane.
 constexpr float kPlanarCurvature = 0.05f;
 
+// Items ordered by an integer key, ties in item order. Keys and item numbers are packed into one
+// 64-bit word (key above, item below) when both fit, which halves the memory of (key, item) pairs;
+// the sort is a stable LSD radix sort on the key bits only, so the order is the same either way.
+class KeyOrder {
+ public:
+  // Works in *words and *tmp (their storage is kept by the caller and reused across sorts).
+  KeyOrder(std::vector<uint64_t>* words, std::vector<uint64_t>* tmp) : words_(*words), tmp_(*tmp) {}
+  // On entry words[i] is item i's key, at most max_key.
+  void Sort(uint64_t max_key, int threads) {
+    const size_t n = words_.size();
+    int key_bits = 0;
+    while (key_bits < 64 && (max_key >> key_bits) != 0) ++key_bits;
+    shift_ = 1;
+    while (shift_ < 64 && ((n > 0 ? n - 1 : 0) >> shift_) != 0) ++shift_;
+    packed_ = key_bits + shift_ <= 64;
+    if (!packed_) {
+      pairs_.resize(n);
+      for (size_t i = 0; i < n; ++i) pairs_[i] = {words_[i], static_cast<uint32_t>(i)};
+      planes_detail::RadixSortPairs(&pairs_);
+      return;
+    }
+    ParallelFor(n, threads, [&](size_t b, size_t e, int) {
+      for (size_t i = b; i < e; ++i) words_[i] = (words_[i] << shift_) | i;
+    });
+    if (n < 2 || key_bits == 0) return;
+    tmp_.resize(n);
+    constexpr int kDigit = 11;
+    constexpr uint64_t kMask = (1u << kDigit) - 1;
+    std::vector<size_t> count(size_t{1} << kDigit);
+    for (int s = 0; s < key_bits; s += kDigit) {
+      const int at = shift_ + s;
+      std::fill(count.begin(), count.end(), 0);
+      for (const uint64_t v : words_) ++count[(v >> at) & kMask];
+      size_t sum = 0;
+      for (auto& c : count) {
+        const size_t t = c;
+        c = sum;
+        sum += t;
+      }
+      for (const uint64_t v : words_) tmp_[count[(v >> at) & kMask]++] = v;
+      words_.swap(tmp_);
+    }
+  }
+  uint64_t Key(size_t r) const { return packed_ ? words_[r] >> shift_ : pairs_[r].first; }
+  uint32_t Item(size_t r) const {
+    return packed_ ? static_cast<uint32_t>(words_[r] & ((uint64_t{1} << shift_) - 1)) : pairs_[r].second;
+  }
+
+ private:
+  std::vector<uint64_t>& words_;
+  std::vector<uint64_t>& tmp_;
+  bool packed_ = true;
+  int shift_ = 1;
+  std::vector<std::pair<uint64_t, uint32_t>> pairs_;
+};
+
+// Sort buffers shared by the subsampling and the normals (one allocation for both).
+struct SortBuffers {
+  std::vector<uint64_t> words, tmp;
+};
+
 // Voxel centroids; voxels are numbered in key order (x, then y, then z). Non-finite points get no
 // voxel.
-Working Subsample(const Cloud& cloud, double voxel, int threads) {
+Working Subsample(const Cloud& cloud, double voxel, int threads, SortBuffers* buf) {
   Working w;
   const size_t n = cloud.size();
   std::vector<Eigen::Vector3f> finite;
@@ -78,38 +139,59 @@ Working Subsample(const Cloud& cloud, double voxel, int threads) {
       if (p.allFinite()) finite.push_back(p);
   planes_detail::CellKeyer K;
   K.Init(all_finite ? cloud.positions : finite, voxel);
-  std::vector<std::pair<uint64_t, uint32_t>> kv(n);
-  std::vector<uint8_t> ok(n, 1);
-  ParallelFor(n, threads, [&](size_t b, size_t e, int) {
+  std::vector<uint64_t>& keys = buf->words;
+  keys.resize(n);
+  const int chunks = std::max(1, threads);
+  std::vector<uint64_t> chunk_max(chunks, 0);
+  ParallelFor(n, chunks, [&](size_t b, size_t e, int t) {
+    uint64_t mx = 0;
     for (size_t i = b; i < e; ++i) {
       const Eigen::Vector3f& p = cloud.positions[i];
-      if (!all_finite && !p.allFinite()) {
-        ok[i] = 0;
-        kv[i] = {~0ull, static_cast<uint32_t>(i)};
-        continue;
-      }
+      if (!all_finite && !p.allFinite()) continue;
       const CellIndex c = K.Cell(p);
-      kv[i] = {K.Key(c.x, c.y, c.z), static_cast<uint32_t>(i)};
+      keys[i] = K.Key(c.x, c.y, c.z);
+      mx = std::max(mx, keys[i]);
     }
+    chunk_max[t] = mx;
   });
-  planes_detail::RadixSortPairs(&kv);
+  // Non-finite points take a key past every voxel's, so they sort last.
+  const uint64_t none = *std::max_element(chunk_max.begin(), chunk_max.end()) + 1;
+  if (!all_finite)
+    for (size_t i = 0; i < n; ++i)
+      if (!cloud.positions[i].allFinite()) keys[i] = none;
+  KeyOrder order(&buf->words, &buf->tmp);
+  order.Sort(all_finite ? none - 1 : none, threads);
   w.voxel_of_point.assign(n, kNoVoxel);
-  std::vector<size_t> starts;
-  for (size_t r = 0; r < n; ++r)
-    if ((r == 0 || kv[r].first != kv[r - 1].first) && ok[kv[r].second]) starts.push_back(r);
   size_t finite_end = n;
-  while (finite_end > 0 && !ok[kv[finite_end - 1].second]) --finite_end;
-  starts.push_back(finite_end);
-  const size_t nv = starts.size() - 1;
+  while (finite_end > 0 && order.Key(finite_end - 1) == none) --finite_end;
+  // Voxels are the runs of equal keys. Each chunk of rows takes the voxels that start in it: a
+  // first pass counts them (numbering), a second sums their points in row order.
+  auto is_start = [&](size_t r) { return r == 0 || order.Key(r) != order.Key(r - 1); };
+  std::vector<size_t> first_voxel(chunks + 1, 0);
+  ParallelFor(finite_end, chunks, [&](size_t b, size_t e, int t) {
+    size_t c = 0;
+    for (size_t r = b; r < e; ++r) c += is_start(r) ? 1 : 0;
+    first_voxel[t + 1] = c;
+  });
+  for (int t = 0; t < chunks; ++t) first_voxel[t + 1] += first_voxel[t];
+  const size_t nv = first_voxel[chunks];
   w.pts.resize(nv);
-  ParallelFor(nv, threads, [&](size_t b, size_t e, int) {
-    for (size_t v = b; v < e; ++v) {
+  ParallelFor(finite_end, chunks, [&](size_t b, size_t e, int t) {
+    size_t v = first_voxel[t];
+    size_t r = b;
+    while (r < e && !is_start(r)) ++r;
+    while (r < e) {
       Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-      for (size_t q = starts[v]; q < starts[v + 1]; ++q) {
-        sum += cloud.positions[kv[q].second].cast<double>();
-        w.voxel_of_point[kv[q].second] = static_cast<uint32_t>(v);
-      }
-      w.pts[v] = (sum / static_cast<double>(starts[v + 1] - starts[v])).cast<float>();
+      size_t q = r;
+      do {
+        const uint32_t i = order.Item(q);
+        sum += cloud.positions[i].cast<double>();
+        w.voxel_of_point[i] = static_cast<uint32_t>(v);
+        ++q;
+      } while (q < finite_end && !is_start(q));
+      w.pts[v] = (sum / static_cast<double>(q - r)).cast<float>();
+      ++v;
+      r = q;
     }
   });
   return w;
@@ -119,8 +201,10 @@ Working Subsample(const Cloud& cloud, double voxel, int threads) {
 // radius, each cell keeps its first and second moments, and every occupied cell gets the normal of
 // the 3 x 3 x 3 block of cells around it (a cube of 1.5 normal radii a side), shared by its points.
 // Cells are visited in key order with one forward-moving cursor per neighbouring column, so the
-// search streams through memory.
-void EstimateNormals(Working* w, double radius, int threads) {
+// search streams through memory; a cell's moments are computed when a cursor first reaches it and
+// kept in a ring buffer for as long as the cursors can come back to it (the cells of three
+// consecutive x slabs), so memory stays small.
+void EstimateNormals(Working* w, double radius, int threads, SortBuffers* buf) {
   const size_t n = w->pts.size();
   w->normals.assign(n, Eigen::Vector3f::Zero());
   w->curvature.assign(n, 1.0f);
@@ -128,67 +212,91 @@ void EstimateNormals(Working* w, double radius, int threads) {
   const double cell = radius / 2;
   planes_detail::CellKeyer K;
   K.Init(w->pts, cell);
-  std::vector<std::pair<uint64_t, uint32_t>> kv(n);
+  std::vector<uint64_t>& point_keys = buf->words;
+  point_keys.resize(n);
+  uint64_t max_key = 0;
   for (size_t i = 0; i < n; ++i) {
     const CellIndex c = K.Cell(w->pts[i]);
-    kv[i] = {K.Key(c.x, c.y, c.z), static_cast<uint32_t>(i)};
+    point_keys[i] = K.Key(c.x, c.y, c.z);
+    max_key = std::max(max_key, point_keys[i]);
   }
-  planes_detail::RadixSortPairs(&kv);
+  KeyOrder order(&buf->words, &buf->tmp);
+  order.Sort(max_key, threads);
   struct Moments {
     double v[10] = {0, 0, 0, 0, 0, 0, 0, 0, 0, 0};  // x y z xx xy xz yy yz zz count
   };
+  size_t nc = 0;
+  for (size_t r = 0; r < n; ++r) nc += (r == 0 || order.Key(r) != order.Key(r - 1)) ? 1 : 0;
   std::vector<uint64_t> keys;
-  std::vector<size_t> starts;
+  std::vector<uint32_t> starts;
+  keys.reserve(nc);
+  starts.reserve(nc + 1);
   for (size_t r = 0; r < n; ++r)
-    if (r == 0 || kv[r].first != kv[r - 1].first) {
-      keys.push_back(kv[r].first);
-      starts.push_back(r);
+    if (r == 0 || order.Key(r) != order.Key(r - 1)) {
+      keys.push_back(order.Key(r));
+      starts.push_back(static_cast<uint32_t>(r));
     }
-  starts.push_back(n);
-  std::vector<CellIndex> cells(keys.size());
-  std::vector<Moments> mom(keys.size());
-  std::vector<uint32_t> cell_of(n);
+  starts.push_back(static_cast<uint32_t>(n));
+  // Keys are linear in the cell index (key = (x * ny + y) * nz + z, with a spare cell on each side),
+  // so a neighbour's key is the cell's key plus a fixed offset.
+  const uint64_t slab = K.ny * K.nz;
+  // Ring size: more than the cells of any three consecutive occupied x slabs.
+  size_t window = 0;
+  {
+    std::vector<size_t> slab_begin;
+    for (size_t k = 0; k < nc; k = std::lower_bound(keys.begin() + k, keys.end(), (keys[k] / slab + 1) * slab) -
+                                    keys.begin())
+      slab_begin.push_back(k);
+    slab_begin.push_back(nc);
+    const size_t ns = slab_begin.size() - 1;
+    for (size_t s = 0; s < ns; ++s)
+      window = std::max(window, slab_begin[std::min(ns, s + 2)] - slab_begin[s > 0 ? s - 1 : 0]);
+  }
+  size_t ring_size = 1;
+  while (ring_size <= window) ring_size <<= 1;
+  const size_t ring_mask = ring_size - 1;
+  // The lowest key of neighbouring column j (dx = j % 3 - 1, dy = j / 3 - 1) at z - 1.
+  uint64_t column_offset[9];
+  for (int j = 0; j < 9; ++j)
+    column_offset[j] = static_cast<uint64_t>((j % 3) - 1) * slab + static_cast<uint64_t>((j / 3) - 1) * K.nz - 1;
   // Raw moments about one reference point (double sums keep the covariance exact enough).
   const Eigen::Vector3d ref = w->pts[0].cast<double>();
-  ParallelFor(keys.size(), threads, [&](size_t b, size_t e, int) {
-    for (size_t k = b; k < e; ++k) {
-      cells[k] = K.Cell(w->pts[kv[starts[k]].second]);
-      double* m = mom[k].v;
-      for (size_t r = starts[k]; r < starts[k + 1]; ++r) {
-        cell_of[kv[r].second] = static_cast<uint32_t>(k);
-        const Eigen::Vector3d d = w->pts[kv[r].second].cast<double>() - ref;
-        m[0] += d.x();
-        m[1] += d.y();
-        m[2] += d.z();
-        m[3] += d.x() * d.x();
-        m[4] += d.x() * d.y();
-        m[5] += d.x() * d.z();
-        m[6] += d.y() * d.y();
-        m[7] += d.y() * d.z();
-        m[8] += d.z() * d.z();
-        m[9] += 1;
-      }
-    }
-  });
-  const size_t nc = keys.size();
-  std::vector<Eigen::Vector3f> cell_normal(nc, Eigen::Vector3f::Zero());
-  std::vector<float> cell_curv(nc, 1.0f);
   ParallelFor(nc, threads, [&](size_t b, size_t e, int) {
+    std::vector<Moments> ring(std::min(ring_size, nc));
+    size_t done = 0;  // moments computed for cells [first, done)
+    auto moments = [&](size_t t) -> const double* {
+      for (; done <= t; ++done) {
+        Moments& mo = ring[done & ring_mask];
+        double* m = mo.v;
+        for (int u = 0; u < 10; ++u) m[u] = 0;
+        for (size_t r = starts[done]; r < starts[done + 1]; ++r) {
+          const Eigen::Vector3d d = w->pts[order.Item(r)].cast<double>() - ref;
+          m[0] += d.x();
+          m[1] += d.y();
+          m[2] += d.z();
+          m[3] += d.x() * d.x();
+          m[4] += d.x() * d.y();
+          m[5] += d.x() * d.z();
+          m[6] += d.y() * d.y();
+          m[7] += d.y() * d.z();
+          m[8] += d.z() * d.z();
+          m[9] += 1;
+        }
+      }
+      return ring[t & ring_mask].v;
+    };
     size_t cursor[9];
-    for (int j = 0; j < 9; ++j) {
-      const CellIndex& c = cells[b];
-      const uint64_t lo = K.Key(c.x + (j % 3) - 1, c.y + (j / 3) - 1, c.z - 1);
-      cursor[j] = std::lower_bound(keys.begin(), keys.end(), lo) - keys.begin();
-    }
+    for (int j = 0; j < 9; ++j)
+      cursor[j] = std::lower_bound(keys.begin(), keys.end(), keys[b] + column_offset[j]) - keys.begin();
+    done = cursor[0];
     for (size_t k = b; k < e; ++k) {
-      const CellIndex& c = cells[k];
       double a[10] = {0, 0, 0, 0, 0, 0, 0, 0, 0, 0};
       for (int j = 0; j < 9; ++j) {
-        const uint64_t lo = K.Key(c.x + (j % 3) - 1, c.y + (j / 3) - 1, c.z - 1);
+        const uint64_t lo = keys[k] + column_offset[j];
         size_t& q = cursor[j];
         while (q < nc && keys[q] < lo) ++q;
         for (size_t t = q; t < nc && keys[t] <= lo + 2; ++t) {
-          const double* m = mom[t].v;
+          const double* m = moments(t);
           for (int u = 0; u < 10; ++u) a[u] += m[u];
         }
       }
@@ -205,14 +313,15 @@ void EstimateNormals(Working* w, double radius, int threads) {
       if (!(tot > 0)) continue;
       const Eigen::Vector3d nrm = es.eigenvectors().col(0);
       if (!nrm.allFinite()) continue;
-      cell_normal[k] = nrm.normalized().cast<float>();
-      cell_curv[k] = static_cast<float>(std::max(0.0, ev(0)) / tot);
+      const Eigen::Vector3f normal = nrm.normalized().cast<float>();
+      const float curv = static_cast<float>(std::max(0.0, ev(0)) / tot);
+      for (size_t r = starts[k]; r < starts[k + 1]; ++r) {
+        const uint32_t i = order.Item(r);
+        w->normals[i] = normal;
+        w->curvature[i] = curv;
+      }
     }
   });
-  for (size_t i = 0; i < n; ++i) {
-    w->normals[i] = cell_normal[cell_of[i]];
-    w->curvature[i] = cell_curv[cell_of[i]];
-  }
 }
 
 struct Patch {
@@ -220,53 +329,106 @@ struct Patch {
 };
 
 // Splits the voxels into 26-connected groups of cells of size `cell`, in a deterministic order
-// (by the first voxel of each group in the input order).
-std::vector<Patch> ConnectedPatches(const std::vector<uint32_t>& voxels, const std::vector<Eigen::Vector3f>& pts,
-                                    double cell) {
-  std::vector<Patch> out;
-  if (voxels.empty()) return out;
-  const double inv = 1.0 / cell;
-  CellMap map;
-  map.Reserve(voxels.size());
-  std::vector<CellIndex> cells;
-  std::vector<uint32_t> cell_of(voxels.size());
-  for (size_t k = 0; k < voxels.size(); ++k) {
-    const Eigen::Vector3f& p = pts[voxels[k]];
-    const CellIndex c{static_cast<int64_t>(std::floor(p.x() * inv)), static_cast<int64_t>(std::floor(p.y() * inv)),
-                      static_cast<int64_t>(std::floor(p.z() * inv))};
-    bool ins = false;
-    const uint32_t id = map.Insert(PackCell(c.x, c.y, c.z), static_cast<uint32_t>(cells.size()), &ins);
-    if (ins) cells.push_back(c);
-    cell_of[k] = id;
-  }
-  std::vector<int> comp(cells.size(), -1);
-  int ncomp = 0;
-  std::vector<uint32_t> stack;
-  for (size_t k = 0; k < voxels.size(); ++k) {
-    const uint32_t start = cell_of[k];
-    if (comp[start] >= 0) continue;
-    comp[start] = ncomp;
-    stack.assign(1, start);
-    while (!stack.empty()) {
-      const uint32_t c = stack.back();
-      stack.pop_back();
-      const CellIndex ci = cells[c];
-      for (int64_t dz = -1; dz <= 1; ++dz)
-        for (int64_t dy = -1; dy <= 1; ++dy)
-          for (int64_t dx = -1; dx <= 1; ++dx) {
-            const uint32_t* nb = map.Find(PackCell(ci.x + dx, ci.y + dy, ci.z + dz));
-            if (nb && comp[*nb] < 0) {
-              comp[*nb] = ncomp;
-              stack.push_back(*nb);
-            }
-          }
+// (by the first voxel of each group in the input order; each group's voxels in input order). The
+// occupied cells are sorted by key (x, then y, then z) and joined to their earlier neighbours with
+// one forward-moving cursor per neighbouring column (union-find), so the work streams through
+// memory; the buffers are kept in the object (the sort buffers are the caller's) and reused from
+// call to call.
+class PatchSplitter {
+ public:
+  explicit PatchSplitter(SortBuffers* buffers) : words_(buffers->words), tmp_(buffers->tmp) {}
+  std::vector<Patch> Split(const std::vector<uint32_t>& voxels, const std::vector<Eigen::Vector3f>& pts,
+                           double cell) {
+    std::vector<Patch> out;
+    const size_t n = voxels.size();
+    if (n == 0) return out;
+    const double inv = 1.0 / cell;
+    auto cell_index = [&](size_t k) {
+      const Eigen::Vector3f& p = pts[voxels[k]];
+      return CellIndex{static_cast<int64_t>(std::floor(p.x() * inv)), static_cast<int64_t>(std::floor(p.y() * inv)),
+                       static_cast<int64_t>(std::floor(p.z() * inv))};
+    };
+    CellIndex lo = cell_index(0), hi = lo;
+    for (size_t k = 1; k < n; ++k) {
+      const CellIndex c = cell_index(k);
+      lo = {std::min(lo.x, c.x), std::min(lo.y, c.y), std::min(lo.z, c.z)};
+      hi = {std::max(hi.x, c.x), std::max(hi.y, c.y), std::max(hi.z, c.z)};
     }
-    ++ncomp;
+    // One spare cell on each side, so that a neighbour's key never wraps into another column.
+    const int64_t ny = hi.y - lo.y + 3, nz = hi.z - lo.z + 3;
+    auto key = [&](const CellIndex& c) {
+      return static_cast<uint64_t>(((c.x - lo.x + 1) * ny + (c.y - lo.y + 1)) * nz + (c.z - lo.z + 1));
+    };
+    words_.resize(n);
+    uint64_t max_key = 0;
+    for (size_t k = 0; k < n; ++k) {
+      words_[k] = key(cell_index(k));
+      max_key = std::max(max_key, words_[k]);
+    }
+    KeyOrder order(&words_, &tmp_);
+    order.Sort(max_key, 1);
+    // Cells in key order; cell_of_[k]: the cell of voxels[k].
+    cell_key_.clear();
+    cell_of_.resize(n);
+    for (size_t r = 0; r < n; ++r) {
+      const uint64_t kr = order.Key(r);
+      if (r == 0 || kr != order.Key(r - 1)) cell_key_.push_back(kr);
+      cell_of_[order.Item(r)] = static_cast<uint32_t>(cell_key_.size() - 1);
+    }
+    const size_t nc = cell_key_.size();
+    parent_.resize(nc);
+    for (size_t c = 0; c < nc; ++c) parent_[c] = static_cast<uint32_t>(c);
+    auto find = [&](uint32_t c) {
+      while (parent_[c] != c) {
+        parent_[c] = parent_[parent_[c]];
+        c = parent_[c];
+      }
+      return c;
+    };
+    auto join = [&](uint32_t a, uint32_t b) {
+      a = find(a);
+      b = find(b);
+      if (a != b) parent_[std::max(a, b)] = std::min(a, b);
+    };
+    // Earlier neighbours of a cell: the columns (x-1, y-1..y+1) and (x, y-1) at z-1..z+1, and (x, y, z-1).
+    const int64_t col[4] = {-ny * nz - nz, -ny * nz, -ny * nz + nz, -nz};
+    size_t cursor[4] = {0, 0, 0, 0};
+    for (size_t c = 0; c < nc; ++c) {
+      const uint64_t kc = cell_key_[c];
+      if (c > 0 && cell_key_[c - 1] + 1 == kc) join(static_cast<uint32_t>(c), static_cast<uint32_t>(c - 1));
+      for (int j = 0; j < 4; ++j) {
+        const uint64_t first = static_cast<uint64_t>(static_cast<int64_t>(kc) + col[j] - 1);
+        size_t& q = cursor[j];
+        while (q < c && cell_key_[q] < first) ++q;
+        for (size_t t = q; t < c && cell_key_[t] <= first + 2; ++t)
+          join(static_cast<uint32_t>(c), static_cast<uint32_t>(t));
+      }
+    }
+    // Groups numbered by their first voxel in input order.
+    group_.assign(nc, -1);
+    sizes_.clear();
+    for (size_t k = 0; k < n; ++k) {
+      const uint32_t root = find(cell_of_[k]);
+      if (group_[root] < 0) {
+        group_[root] = static_cast<int>(sizes_.size());
+        sizes_.push_back(0);
+      }
+      cell_of_[k] = static_cast<uint32_t>(group_[root]);
+      ++sizes_[group_[root]];
+    }
+    out.resize(sizes_.size());
+    for (size_t g = 0; g < sizes_.size(); ++g) out[g].voxels.reserve(sizes_[g]);
+    for (size_t k = 0; k < n; ++k) out[cell_of_[k]].voxels.push_back(voxels[k]);
+    return out;
   }
-  out.resize(ncomp);
-  for (size_t k = 0; k < voxels.size(); ++k) out[comp[cell_of[k]]].voxels.push_back(voxels[k]);
-  return out;
-}
+
+ private:
+  std::vector<uint64_t>& words_;
+  std::vector<uint64_t>& tmp_;
+  std::vector<uint64_t> cell_key_;
+  std::vector<uint32_t> cell_of_, parent_, sizes_;
+  std::vector<int> group_;
+};
 
 bool FitVoxels(const std::vector<uint32_t>& vox, const std::vector<Eigen::Vector3f>& pts,
                planes_detail::PlaneFit* fit) {
@@ -277,7 +439,8 @@ bool FitVoxels(const std::vector<uint32_t>& vox, const std::vector<Eigen::Vector
 // area (occupied cells of `area_cell` on the plane), convex outline and labels. Inliers and colour
 // come from AssignFullCloudInliers.
 Plane BuildPlane(const planes_detail::PlaneFit& fit, const std::vector<uint32_t>& voxels,
-                 const std::vector<Eigen::Vector3f>& pts, const Eigen::Vector3d& origin, double area_cell, int id) {
+                 const std::vector<Eigen::Vector3f>& pts, const Eigen::Vector3d& origin, double area_cell, int id,
+                 CellMap* cells_scratch) {
   const double cos_label = std::cos(kLabelAngleDeg * kDeg), sin_label = std::sin(kLabelAngleDeg * kDeg);
   Plane pl;
   pl.id = id;
@@ -292,8 +455,8 @@ Plane BuildPlane(const planes_detail::PlaneFit& fit, const std::vector<uint32_t>
   planes_detail::PlaneBasis(n, &e1, &e2);
   std::vector<Eigen::Vector2d> uv;
   uv.reserve(voxels.size());
-  CellMap cells;
-  cells.Reserve(voxels.size());
+  CellMap& cells = *cells_scratch;
+  cells.Reserve(voxels.size() / 4 + 16);  // an area cell holds about four voxels; the map grows if not
   const double inv = 1.0 / area_cell;
   for (uint32_t v : voxels) {
     const Eigen::Vector3d p = pts[v].cast<double>();
@@ -320,36 +483,56 @@ Plane BuildPlane(const planes_detail::PlaneFit& fit, const std::vector<uint32_t>
 void AssignFullCloudInliers(const Cloud& cloud, const Working& w, const std::vector<int>& label, double thr,
                             int threads, std::vector<Plane>* planes_out) {
   std::vector<Plane>& planes = *planes_out;
-  const size_t n = cloud.size();
+  const size_t n = cloud.size(), np = planes.size();
   const int chunks = std::max(1, threads);
-  std::vector<std::vector<std::pair<uint32_t, uint32_t>>> part(chunks);
+  auto inlier_of = [&](size_t i) {
+    const uint32_t v = w.voxel_of_point[i];
+    if (v == kNoVoxel) return -1;
+    const int l = label[v];
+    if (l < 0) return -1;
+    return std::abs(planes[l].SignedDistance(cloud.positions[i].cast<double>())) <= thr ? l : -1;
+  };
+  // Two passes over the cloud (count per chunk and plane, then write in place), so no list of
+  // (plane, point) pairs is held. Colour sums are of integers, exact in any order.
+  std::vector<size_t> counts(static_cast<size_t>(chunks) * np, 0);
   ParallelFor(n, chunks, [&](size_t b, size_t e, int t) {
-    auto& out = part[t];
+    size_t* c = &counts[static_cast<size_t>(t) * np];
     for (size_t i = b; i < e; ++i) {
-      const uint32_t v = w.voxel_of_point[i];
-      if (v == kNoVoxel) continue;
-      const int l = label[v];
-      if (l < 0) continue;
-      if (std::abs(planes[l].SignedDistance(cloud.positions[i].cast<double>())) <= thr)
-        out.emplace_back(static_cast<uint32_t>(l), static_cast<uint32_t>(i));
+      const int l = inlier_of(i);
+      if (l >= 0) ++c[l];
     }
   });
-  std::vector<size_t> counts(planes.size(), 0);
-  for (const auto& p : part)
-    for (const auto& li : p) ++counts[li.first];
-  for (size_t k = 0; k < planes.size(); ++k) planes[k].inliers.reserve(counts[k]);
-  std::vector<Eigen::Vector3d> csum(planes.size(), Eigen::Vector3d::Zero());
-  for (const auto& p : part)
-    for (const auto& li : p) {
-      planes[li.first].inliers.push_back(li.second);
-      if (cloud.HasColors()) {
-        const Rgb& c = cloud.colors[li.second];
-        csum[li.first] += Eigen::Vector3d(c[0], c[1], c[2]);
+  std::vector<size_t> offset(counts.size(), 0);
+  for (size_t k = 0; k < np; ++k) {
+    size_t sum = 0;
+    for (int t = 0; t < chunks; ++t) {
+      offset[static_cast<size_t>(t) * np + k] = sum;
+      sum += counts[static_cast<size_t>(t) * np + k];
+    }
+    planes[k].inliers.resize(sum);
+  }
+  const bool colors = cloud.HasColors();
+  std::vector<Eigen::Vector3d> csum(static_cast<size_t>(chunks) * np, Eigen::Vector3d::Zero());
+  ParallelFor(n, chunks, [&](size_t b, size_t e, int t) {
+    size_t* at = &offset[static_cast<size_t>(t) * np];
+    Eigen::Vector3d* cs = &csum[static_cast<size_t>(t) * np];
+    for (size_t i = b; i < e; ++i) {
+      const int l = inlier_of(i);
+      if (l < 0) continue;
+      planes[l].inliers[at[l]++] = static_cast<uint32_t>(i);
+      if (colors) {
+        const Rgb& c = cloud.colors[i];
+        cs[l] += Eigen::Vector3d(c[0], c[1], c[2]);
       }
     }
-  if (cloud.HasColors())
-    for (size_t k = 0; k < planes.size(); ++k)
-      if (!planes[k].inliers.empty()) planes[k].mean_color = (csum[k] / planes[k].inliers.size()).cast<float>();
+  });
+  if (colors)
+    for (size_t k = 0; k < np; ++k) {
+      if (planes[k].inliers.empty()) continue;
+      Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+      for (int t = 0; t < chunks; ++t) sum += csum[static_cast<size_t>(t) * np + k];
+      planes[k].mean_color = (sum / planes[k].inliers.size()).cast<float>();
+    }
 }
 
 }  // namespace
@@ -376,16 +559,20 @@ std::vector<Plane> ExtractPlanes(const Cloud& cloud, const Eigen::Vector3d& orig
   if (cloud.empty()) return planes;
   const int threads = planes_detail::ResolveThreads(options.threads);
   ReportProgress(job, 0.0, "planes: subsampling");
-  Working w = Subsample(cloud, options.voxel_m, threads);
+  SortBuffers sort_buffers;
+  Working w = Subsample(cloud, options.voxel_m, threads, &sort_buffers);
   CheckCancel(job);
   ReportProgress(job, 0.1, "planes: normals");
-  EstimateNormals(&w, std::max(options.normal_radius_m, options.voxel_m), threads);
+  EstimateNormals(&w, std::max(options.normal_radius_m, options.voxel_m), threads, &sort_buffers);
   CheckCancel(job);
 
   const size_t nv = w.pts.size();
   const double thr = options.distance_threshold_m;
   const double area_cell = 2.0 * options.voxel_m;
   const float cos_agree = static_cast<float>(std::cos(options.normal_angle_deg * kDeg));
+  // The largest float not above thr: for a float distance, dist > thr exactly when dist > thr_f.
+  float thr_f = static_cast<float>(thr);
+  if (static_cast<double>(thr_f) > thr) thr_f = std::nextafter(thr_f, 0.0f);
   // Points without a normal can still be inliers by distance, but never seed a hypothesis.
   std::vector<uint8_t> alive(nv, 1);
   std::vector<int> label(nv, -1);
@@ -417,6 +604,9 @@ std::vector<Plane> ExtractPlanes(const Cloud& cloud, const Eigen::Vector3d& orig
   const size_t max_found = static_cast<size_t>(options.max_planes) * 4;
   std::vector<uint32_t> seeds, sample, inl;
   seeds.reserve(nv);
+  std::vector<float> sx, sy, sz, snx, sny, snz, sfree;
+  PatchSplitter splitter(&sort_buffers);
+  CellMap area_cells;
   std::vector<std::vector<uint32_t>> parts(threads);
   for (int round = 0; round < max_rounds && found.size() < max_found; ++round) {
     CheckCancel(job);
@@ -439,6 +629,30 @@ std::vector<Plane> ExtractPlanes(const Cloud& cloud, const Eigen::Vector3d& orig
       for (size_t k = 0; k < kSample; ++k) sample.push_back(pool[pick(rng)]);
     }
     const double scale = static_cast<double>(pool.size()) / sample.size();
+    // The sample's points and normals side by side, so scoring a hypothesis streams through them.
+    const size_t ns = sample.size();
+    for (auto* a : {&sx, &sy, &sz, &snx, &sny, &snz, &sfree}) a->resize(ns);
+    for (size_t k = 0; k < ns; ++k) {
+      const Eigen::Vector3f& p = w.pts[sample[k]];
+      const Eigen::Vector3f& q = w.normals[sample[k]];
+      sx[k] = p.x();
+      sy[k] = p.y();
+      sz[k] = p.z();
+      snx[k] = q.x();
+      sny[k] = q.y();
+      snz[k] = q.z();
+      sfree[k] = q.squaredNorm() == 0 ? 1.0f : 0.0f;
+    }
+    // is_inlier over the sample, without branches.
+    auto score_sample = [&](const Eigen::Vector3f& n, float d) {
+      int score = 0;
+      for (size_t k = 0; k < ns; ++k) {
+        const float dist = std::abs(n.dot(Eigen::Vector3f(sx[k], sy[k], sz[k])) + d);
+        const float agree = std::abs(Eigen::Vector3f(snx[k], sny[k], snz[k]).dot(n));
+        score += static_cast<int>((!(dist > thr_f)) & ((sfree[k] > 0.5f) | (agree >= cos_agree)));
+      }
+      return score;
+    };
     std::uniform_int_distribution<size_t> pick_seed(0, seeds.size() - 1);
     int best_score = -1;
     Eigen::Vector3f best_n = Eigen::Vector3f::UnitZ();
@@ -448,8 +662,7 @@ std::vector<Plane> ExtractPlanes(const Cloud& cloud, const Eigen::Vector3d& orig
       const uint32_t s = seeds[pick_seed(rng)];
       const Eigen::Vector3f n = w.normals[s];
       const float d = -n.dot(w.pts[s]);
-      int score = 0;
-      for (uint32_t j : sample) score += is_inlier(j, n, d) ? 1 : 0;
+      const int score = score_sample(n, d);
       if (score > best_score) {
         best_score = score;
         best_n = n;
@@ -490,7 +703,7 @@ std::vector<Plane> ExtractPlanes(const Cloud& cloud, const Eigen::Vector3d& orig
     }
     for (uint32_t j : inl) alive[j] = 0;
     bool any = false;
-    for (Patch& patch : ConnectedPatches(inl, w.pts, options.connectivity_m)) {
+    for (Patch& patch : splitter.Split(inl, w.pts, options.connectivity_m)) {
       if (patch.voxels.size() < static_cast<size_t>(options.min_points)) continue;
       Found f;
       if (!FitVoxels(patch.voxels, w.pts, &f.fit)) continue;
@@ -498,8 +711,8 @@ std::vector<Plane> ExtractPlanes(const Cloud& cloud, const Eigen::Vector3d& orig
       // at the voxel scale, so voxel-size cells would leave holes).
       Eigen::Vector3d e1, e2;
       planes_detail::PlaneBasis(f.fit.normal, &e1, &e2);
-      CellMap cells;
-      cells.Reserve(patch.voxels.size());
+      CellMap& cells = area_cells;
+      cells.Reserve(patch.voxels.size() / 4 + 16);
       const double inv = 1.0 / area_cell;
       for (uint32_t v : patch.voxels) {
         const Eigen::Vector3d q = w.pts[v].cast<double>() - f.fit.centroid;
@@ -535,7 +748,7 @@ std::vector<Plane> ExtractPlanes(const Cloud& cloud, const Eigen::Vector3d& orig
   planes.resize(order.size());
   for (size_t k = 0; k < order.size(); ++k) {
     const Found& f = found[order[k]];
-    planes[k] = BuildPlane(f.fit, f.voxels, w.pts, origin, area_cell, static_cast<int>(k));
+    planes[k] = BuildPlane(f.fit, f.voxels, w.pts, origin, area_cell, static_cast<int>(k), &area_cells);
     for (uint32_t v : f.voxels) label[v] = static_cast<int>(k);
   }
   AssignFullCloudInliers(cloud, w, label, thr, threads, &planes);
@@ -567,11 +780,12 @@ Plane GrowPlane(const Cloud& cloud, size_t seed_index, const Eigen::Vector3d& or
   if (!seed.allFinite()) throw InputError(name + " is not a finite point: no plane can grow from it");
   const int threads = planes_detail::ResolveThreads(options.threads);
   ReportProgress(job, 0.0, "plane from seed: subsampling");
-  Working w = Subsample(cloud, options.voxel_m, threads);
+  SortBuffers sort_buffers;
+  Working w = Subsample(cloud, options.voxel_m, threads, &sort_buffers);
   CheckCancel(job);
   ReportProgress(job, 0.2, "plane from seed: normals");
   const double radius = std::max(options.normal_radius_m, options.voxel_m);
-  EstimateNormals(&w, radius, threads);
+  EstimateNormals(&w, radius, threads, &sort_buffers);
   CheckCancel(job);
 
   const size_t nv = w.pts.size();
@@ -624,6 +838,7 @@ Plane GrowPlane(const Cloud& cloud, size_t seed_index, const Eigen::Vector3d& or
   constexpr int kMaxRounds = 8;
   std::vector<uint32_t> current, inl;
   std::vector<std::vector<uint32_t>> parts(threads);
+  PatchSplitter splitter(&sort_buffers);
   bool have_fit = false;
   for (int round = 0; round < kMaxRounds; ++round) {
     CheckCancel(job);
@@ -638,7 +853,7 @@ Plane GrowPlane(const Cloud& cloud, size_t seed_index, const Eigen::Vector3d& or
       inl.insert(inl.end(), part.begin(), part.end());
       part.clear();
     }
-    std::vector<Patch> patches = ConnectedPatches(inl, w.pts, options.connectivity_m);
+    std::vector<Patch> patches = splitter.Split(inl, w.pts, options.connectivity_m);
     if (patches.empty()) break;
     size_t pick = patches.size();
     for (uint32_t target : {seed_voxel, start}) {
@@ -678,7 +893,8 @@ Plane GrowPlane(const Cloud& cloud, size_t seed_index, const Eigen::Vector3d& or
   }
   CheckCancel(job);
   ReportProgress(job, 0.9, "plane from seed: outline");
-  std::vector<Plane> planes{BuildPlane(fit, current, w.pts, origin, 2.0 * options.voxel_m, id)};
+  CellMap area_cells;
+  std::vector<Plane> planes{BuildPlane(fit, current, w.pts, origin, 2.0 * options.voxel_m, id, &area_cells)};
   std::vector<int> label(nv, -1);
   for (uint32_t v : current) label[v] = 0;
   AssignFullCloudInliers(cloud, w, label, thr, threads, &planes);
