@@ -21,7 +21,7 @@ namespace {
 
 const char* kUsage =
     "register PROJECT [--json FILE] [--matches-csv FILE] [--stage coarse|fine|all] "
-    "[--coarse auto|photos|planes] [--out MERGED] [--voxel M] [--report FILE] [--threads N] [--quiet]";
+    "[--coarse auto|photos|planes|geometry] [--out MERGED] [--voxel M] [--report FILE] [--threads N] [--quiet]";
 
 // Progress on stderr: a bar redrawn in place on a terminal, plain lines (one per step) otherwise.
 class ProgressPrinter {
@@ -90,7 +90,8 @@ int Run(const std::vector<std::string>& a) {
   if (coarse == "auto") options.coarse_mode = CoarseMode::kAuto;
   else if (coarse == "photos") options.coarse_mode = CoarseMode::kPhotos;
   else if (coarse == "planes") options.coarse_mode = CoarseMode::kPlanes;
-  else throw InputError("--coarse: expected auto, photos or planes, got '" + coarse + "'");
+  else if (coarse == "geometry") options.coarse_mode = CoarseMode::kGeometry;
+  else throw InputError("--coarse: expected auto, photos, planes or geometry, got '" + coarse + "'");
   const long threads = args.GetInt("threads", 0);
   if (threads < 0) throw InputError("--threads: expected a number >= 0 (0 = all cores)");
   options.threads = static_cast<int>(threads);
@@ -186,7 +187,7 @@ int Run(const std::vector<std::string>& a) {
 }
 
 CommandRegistrar reg({"register", kUsage,
-                      "register all pairs of a project (coarse by photos or planes, fine by planes), "
+                      "register all pairs of a project (coarse by photos, planes or geometry, fine by planes), "
                       "adjust loops, write the result JSON, matches, merged cloud and report",
                       &Run});
 

@@ -13,6 +13,7 @@
 #include "core/pipeline/pose_graph.h"
 #include "core/registration/coarse.h"
 #include "core/registration/fine.h"
+#include "core/registration/geometry_coarse.h"
 #include "core/registration/icp.h"
 #include "core/registration/planes.h"
 #include "core/station/station.h"
@@ -21,7 +22,9 @@
 namespace stationreg {
 
 enum class Stage { kCoarse, kFine, kAll };
-enum class CoarseMode { kAuto, kPhotos, kPlanes };
+// kAuto: photos when both stations have them, else (or when they fail) planes, else (or when those
+// fail too) the clouds' geometry. kGeometry: the clouds' geometry only (GeometryCoarseRegister).
+enum class CoarseMode { kAuto, kPhotos, kPlanes, kGeometry };
 
 struct PipelineOptions {
   Stage stage = Stage::kAll;
@@ -31,6 +34,7 @@ struct PipelineOptions {
   PlaneOptions planes;
   FineOptions fine;
   PlaneCoarseOptions plane_coarse;
+  GeometryCoarseOptions geometry_coarse;
   // When the planes do not fix every direction (fine step failed, or a free direction was kept from
   // the coarse estimate), a point-to-plane ICP on the whole clouds is tried from the best estimate;
   // it is taken only when its normal matrix shows every direction constrained and its residual and
@@ -65,7 +69,7 @@ struct StationData {
   Eigen::Vector3d origin = Eigen::Vector3d::Zero();  // scanner position in the station frame
 };
 
-// One pair's registration. Coarse (photos or planes) then fine; a pair is ok only when every step
+// One pair's registration. Coarse (photos, planes or geometry) then fine; a pair is ok only when every step
 // it ran succeeded and the stations overlap under the result. When the fine step fails after a good
 // coarse step, the pair is failed ("fine step failed: ...; the coarse estimate is not a result"):
 // a coarse-only answer must be asked for explicitly with Stage::kCoarse.
@@ -74,9 +78,11 @@ struct PairResult {
   bool ok = false;
   std::string reason;  // when !ok: what failed and what to do
   Mat4 target_from_source = Mat4::Identity();
-  std::string coarse_method;  // "photos", "planes", "given" (stage fine: from world_from_station)
+  // "photos", "planes", "geometry", "given" (stage fine: from world_from_station)
+  std::string coarse_method;
   std::optional<CoarseResult> coarse;
   std::optional<PlaneCoarseResult> plane_coarse;
+  std::optional<GeometryCoarseResult> geometry_coarse;  // when the geometric coarse step ran
   std::optional<FineResult> fine;
   std::optional<IcpResult> icp;  // when the fine step ran the whole-cloud ICP
   std::optional<PoseError> evaluation;  // when both stations have ground truth

@@ -56,6 +56,14 @@ json PairJson(const PairResult& p) {
     }
     j["coarse"]["target_from_source"] = MatJson(p.plane_coarse->target_from_source);
     j["coarse"]["method"] = "planes";
+  } else if (p.ok && p.coarse_method == "geometry" && p.geometry_coarse && p.geometry_coarse->success) {
+    if (!j.contains("coarse")) {
+      j["coarse"] = {{"matches", 0},    {"correspondences", 0},
+                     {"inliers", 0},    {"rmse_m", p.fine ? p.fine->rmse_before_m : 0.0},
+                     {"success", false}, {"reason", "photos not used (coarse from geometry)"}};
+    }
+    j["coarse"]["target_from_source"] = MatJson(p.geometry_coarse->target_from_source);
+    j["coarse"]["method"] = "geometry";
   } else if (coarse_used && p.coarse && p.coarse->success) {
     j["coarse"]["method"] = "photos";
   }
@@ -65,6 +73,25 @@ json PairJson(const PairResult& p) {
     if (!c.success && !c.reason.empty()) cj["reason"] = c.reason;
     if (p.ok && p.coarse_method == "planes" && c.success) cj["target_from_source"] = MatJson(c.target_from_source);
     j["plane_coarse"] = cj;
+  }
+  if (p.geometry_coarse) {
+    const GeometryCoarseResult& g = *p.geometry_coarse;
+    json gj = {{"success", g.success},
+               {"voxel_m", g.voxel_m},
+               {"target_points", g.target_points},
+               {"source_points", g.source_points},
+               {"correspondences", g.correspondences},
+               {"inliers", g.inliers},
+               {"rmse_m", g.rmse_m},
+               {"iterations", g.iterations},
+               {"hypotheses", g.hypotheses},
+               {"agreement", g.agreement},
+               {"runner_up_agreement", g.runner_up_agreement}};
+    if (!g.success && !g.reason.empty()) gj["reason"] = g.reason;
+    if (!g.notes.empty()) gj["notes"] = g.notes;
+    if (p.ok && p.coarse_method == "geometry" && g.success)
+      gj["target_from_source"] = MatJson(g.target_from_source);
+    j["geometry_coarse"] = gj;
   }
   if (p.fine) {
     const FineResult& f = *p.fine;
@@ -208,6 +235,28 @@ PairResult ReadPair(const Reader& rd, const json& j, const std::string& where) {
     if (c.contains("reason")) r.reason = rd.Str(c["reason"], w + ".reason");
     if (c.contains("target_from_source")) r.target_from_source = rd.Matrix(c["target_from_source"], w + ".target_from_source");
     p.plane_coarse = r;
+  }
+  if (j.contains("geometry_coarse")) {
+    const json& c = j["geometry_coarse"];
+    const std::string w = where + ".geometry_coarse";
+    GeometryCoarseResult r;
+    r.success = rd.Bool(rd.Need(c, "success", w), w + ".success");
+    r.agreement = rd.Num(rd.Need(c, "agreement", w), w + ".agreement");
+    if (c.contains("runner_up_agreement"))
+      r.runner_up_agreement = rd.Num(c["runner_up_agreement"], w + ".runner_up_agreement");
+    if (c.contains("voxel_m")) r.voxel_m = rd.Num(c["voxel_m"], w + ".voxel_m");
+    if (c.contains("target_points")) r.target_points = rd.Int(c["target_points"], w + ".target_points");
+    if (c.contains("source_points")) r.source_points = rd.Int(c["source_points"], w + ".source_points");
+    if (c.contains("correspondences")) r.correspondences = rd.Int(c["correspondences"], w + ".correspondences");
+    if (c.contains("inliers")) r.inliers = rd.Int(c["inliers"], w + ".inliers");
+    if (c.contains("rmse_m")) r.rmse_m = rd.Num(c["rmse_m"], w + ".rmse_m");
+    if (c.contains("iterations")) r.iterations = rd.Int(c["iterations"], w + ".iterations");
+    if (c.contains("hypotheses")) r.hypotheses = rd.Int(c["hypotheses"], w + ".hypotheses");
+    if (c.contains("reason")) r.reason = rd.Str(c["reason"], w + ".reason");
+    if (c.contains("notes")) r.notes = rd.Strings(c["notes"], w + ".notes");
+    if (c.contains("target_from_source"))
+      r.target_from_source = rd.Matrix(c["target_from_source"], w + ".target_from_source");
+    p.geometry_coarse = r;
   }
   if (j.contains("fine")) {
     const json& f = j["fine"];

@@ -1,4 +1,4 @@
-// Session: prepares stations once, registers pairs (coarse by photos or planes, then fine), and whole
+// Session: prepares stations once, registers pairs (coarse by photos, planes or geometry, then fine), and whole
 // projects (pairs in parallel, then the poses of ComposeStations).
 #include <algorithm>
 #include <atomic>
@@ -236,6 +236,7 @@ void PipelineOptions::Check() const {
   fine.Check();
   icp.Check();
   plane_coarse.Check();
+  geometry_coarse.Check();
   pose_graph.Check();
   if (!(overlap_distance_m > 0)) throw InputError("pipeline: overlap_distance_m must be > 0");
   if (!(min_overlap >= 0 && min_overlap <= 1)) throw InputError("pipeline: min_overlap must be in [0, 1]");
@@ -412,28 +413,56 @@ PairResult Session::RegisterPair(const std::string& target, const std::string& s
         }
       }
     }
-    if (!have && options.coarse_mode != CoarseMode::kPhotos) {
-      if (!photo_failure.empty()) r.notes.push_back("photos failed: " + photo_failure + "; coarse from planes");
-      else if (options.coarse_mode == CoarseMode::kAuto)
-        r.notes.push_back("no photos on " + std::string(T.images.empty() ? T.id : S.id) + "; coarse from planes");
+    std::string plane_failure;
+    if (!have && (options.coarse_mode == CoarseMode::kAuto || options.coarse_mode == CoarseMode::kPlanes)) {
       PrepareStationFor(ti, options, false, true, SubJob(job, 0.3, 0.4).get());
       PrepareStationFor(si, options, false, true, SubJob(job, 0.4, 0.5).get());
       r.plane_coarse = PlaneCoarseRegister(T.cloud, dt.planes, S.cloud, ds.planes, options.plane_coarse,
-                                           SubJob(job, 0.5, 0.6).get());
+                                           SubJob(job, 0.5, 0.55).get());
       if (r.plane_coarse->success) {
         initial = r.plane_coarse->target_from_source;
         r.coarse_method = "planes";
         have = true;
+      } else {
+        plane_failure = r.plane_coarse->reason.empty() ? std::string("no consistent plane triple")
+                                                       : r.plane_coarse->reason;
       }
+    }
+    std::string geometry_failure;
+    if (!have && options.coarse_mode == CoarseMode::kGeometry) {
+      // The clouds' shape alone: local descriptors matched between the stations, verified by how much
+      // of the source they bring onto the target, and refused when the scene allows more than one answer.
+      r.geometry_coarse = GeometryCoarseRegister(T.cloud, dt.origin, S.cloud, ds.origin, options.geometry_coarse,
+                                                 SubJob(job, 0.55, 0.6).get());
+      if (r.geometry_coarse->success) {
+        initial = r.geometry_coarse->target_from_source;
+        r.coarse_method = "geometry";
+        have = true;
+      } else {
+        geometry_failure = r.geometry_coarse->reason.empty() ? std::string("no consistent descriptor matches")
+                                                             : r.geometry_coarse->reason;
+      }
+    }
+    // What the automatic choice tried before the method that gave the coarse estimate.
+    if (options.coarse_mode == CoarseMode::kAuto && r.plane_coarse) {
+      std::string tried = !photo_failure.empty() ? "photos failed: " + photo_failure
+                                                 : "no photos on " + std::string(T.images.empty() ? T.id : S.id);
+      if (r.geometry_coarse) tried += "; planes failed: " + plane_failure;
+      if (have) tried += "; coarse from " + r.coarse_method;
+      r.notes.push_back(tried);
     }
     if (!have) {
       std::string why = "coarse step failed: ";
-      if (!photo_failure.empty()) why += "photos: " + photo_failure;
-      if (r.plane_coarse) {
-        if (!photo_failure.empty()) why += "; ";
-        why += "planes: " + (r.plane_coarse->reason.empty() ? std::string("no consistent plane triple")
-                                                             : r.plane_coarse->reason);
+      std::string sep;
+      if (!photo_failure.empty()) {
+        why += "photos: " + photo_failure;
+        sep = "; ";
       }
+      if (r.plane_coarse) {
+        why += sep + "planes: " + plane_failure;
+        sep = "; ";
+      }
+      if (r.geometry_coarse) why += sep + "geometry: " + geometry_failure;
       why += " (check that the stations see the same part of the site)";
       return fail(why);
     }
@@ -573,6 +602,7 @@ ProjectResult Session::RegisterProject(const PipelineOptions& options, JobContro
     o.planes.threads = per;
     o.coarse.surf.threads = per;
     o.coarse.match.threads = per;
+    o.geometry_coarse.threads = per;
     o.threads = per;
     return o;
   };
@@ -582,7 +612,8 @@ ProjectResult Session::RegisterProject(const PipelineOptions& options, JobContro
     ParallelTasks(static_cast<int>(involved.size()), threads, [&](int k) {
       const int i = involved[k];
       const Station& st = project.stations[i];
-      const bool photos = !st.images.empty() && options.stage != Stage::kFine && options.coarse_mode != CoarseMode::kPlanes;
+      const bool photos = !st.images.empty() && options.stage != Stage::kFine &&
+                          (options.coarse_mode == CoarseMode::kAuto || options.coarse_mode == CoarseMode::kPhotos);
       const bool planes = options.stage != Stage::kCoarse || options.coarse_mode == CoarseMode::kPlanes ||
                           (options.coarse_mode == CoarseMode::kAuto && st.images.empty());
       auto child = hub.Child(k, "station " + st.id);

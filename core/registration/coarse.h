@@ -23,7 +23,21 @@ struct RansacKabschOptions {
   // Cheap check on a triple before scoring: pairwise distances must agree within this fraction.
   double edge_length_ratio = 0.9;
   unsigned seed = 42;
+  // Besides the best fit, keep up to this many alternatives: the best-supported hypotheses that lie
+  // clearly apart from the best and from each other (rotation over alternative_rotation_deg or
+  // translation over alternative_translation_m), each refitted on its own inliers, so that a caller
+  // can tell a unique answer from a symmetric one. 0 (the default) keeps none and changes nothing.
+  int alternatives = 0;
+  double alternative_rotation_deg = 10.0;
+  double alternative_translation_m = 0.3;
   void Check() const;
+};
+
+// A clearly different fit the correspondences also support (RansacKabschOptions::alternatives).
+struct RansacAlternative {
+  Mat4 target_from_source = Mat4::Identity();
+  std::vector<int> inliers;
+  double rmse_m = 0;
 };
 
 struct RansacKabschResult {
@@ -38,6 +52,8 @@ struct RansacKabschResult {
   // translation at the source frame's origin.
   double rotation_sigma_deg = 0;
   double translation_sigma_m = 0;
+  // Alternatives by decreasing support (only when options.alternatives > 0; also on failure).
+  std::vector<RansacAlternative> alternatives;
 };
 
 // Robust rigid fit: target[i] ~ T * source[i]. Deterministic for a seed.

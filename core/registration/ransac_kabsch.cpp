@@ -24,6 +24,11 @@ void RansacKabschOptions::Check() const {
   if (min_inliers < 3) fail("min_inliers must be at least 3 (a rigid fit needs three points)");
   if (!(edge_length_ratio > 0 && edge_length_ratio <= 1))
     fail("edge_length_ratio must lie in (0, 1]");
+  if (alternatives < 0) fail("alternatives must be >= 0");
+  if (!(alternative_rotation_deg > 0) || !std::isfinite(alternative_rotation_deg))
+    fail("alternative_rotation_deg must be a positive number of degrees");
+  if (!(alternative_translation_m > 0) || !std::isfinite(alternative_translation_m))
+    fail("alternative_translation_m must be a positive number of metres");
 }
 
 namespace {
@@ -132,6 +137,84 @@ void FitUncertainty(const std::vector<Vec3>& source, const std::vector<Vec3>& ta
   *trans_sigma_m = std::sqrt(std::max(0.0, et.eigenvalues()(2)));
 }
 
+// Least-squares refit on all inliers of T, re-selecting them under the refit, until the set settles
+// (the refit must not lose support).
+void Refit(const std::vector<Vec3>& source, const std::vector<Vec3>& target, double th, Mat4* T,
+           std::vector<int>* inliers, double* sum) {
+  Score(source, target, *T, th, inliers, sum);
+  for (int round = 0; round < 5 && inliers->size() >= 3; ++round) {
+    std::vector<Vec3> s, t;
+    s.reserve(inliers->size());
+    t.reserve(inliers->size());
+    for (int i : *inliers) {
+      s.push_back(source[i]);
+      t.push_back(target[i]);
+    }
+    Mat4 refit;
+    if (!Kabsch(s, t, &refit)) break;
+    std::vector<int> next;
+    double next_sum = 0;
+    Score(source, target, refit, th, &next, &next_sum);
+    if (next.size() < inliers->size()) break;
+    const bool settled = next == *inliers;
+    *T = refit;
+    inliers->swap(next);
+    *sum = next_sum;
+    if (settled) break;
+  }
+}
+
+// Whether two rigid fits are clearly different (rotation angle between them, or the distance
+// between their translations, over the limits).
+bool Apart(const Mat4& a, const Mat4& b, double rot_deg, double trans_m) {
+  const Mat3 d = a.topLeftCorner<3, 3>().transpose() * b.topLeftCorner<3, 3>();
+  const double c = std::clamp((d.trace() - 1.0) / 2.0, -1.0, 1.0);
+  return std::acos(c) * 180.0 / M_PI > rot_deg ||
+         (a.topRightCorner<3, 1>() - b.topRightCorner<3, 1>()).norm() > trans_m;
+}
+
+// The best-supported hypotheses that are apart from each other: at most `keep`, each the best of
+// its neighbourhood seen so far.
+class Shortlist {
+ public:
+  Shortlist(size_t keep, double rot_deg, double trans_m) : keep_(keep), rot_(rot_deg), trans_(trans_m) {}
+  void Offer(const Mat4& T, int count, double sum) {
+    if (keep_ == 0) return;
+    if (entries_.size() >= keep_ && !Better(count, sum, entries_.back())) return;
+    for (Entry& e : entries_) {
+      if (Apart(T, e.T, rot_, trans_)) continue;
+      if (Better(count, sum, e)) e = {T, count, sum};
+      Sort();
+      return;
+    }
+    if (entries_.size() >= keep_) entries_.pop_back();
+    entries_.push_back({T, count, sum});
+    Sort();
+  }
+  std::vector<Mat4> Hypotheses() const {
+    std::vector<Mat4> out;
+    for (const Entry& e : entries_) out.push_back(e.T);
+    return out;
+  }
+
+ private:
+  struct Entry {
+    Mat4 T;
+    int count;
+    double sum;
+  };
+  static bool Better(int count, double sum, const Entry& e) {
+    return count > e.count || (count == e.count && sum < e.sum);
+  }
+  void Sort() {
+    std::stable_sort(entries_.begin(), entries_.end(),
+                     [](const Entry& a, const Entry& b) { return Better(a.count, a.sum, b); });
+  }
+  size_t keep_;
+  double rot_, trans_;
+  std::vector<Entry> entries_;
+};
+
 std::string TooFew(const char* what, size_t n, int m) {
   std::ostringstream os;
   os << "too few " << what << " (" << n << " < " << m << ")";
@@ -169,6 +252,9 @@ RansacKabschResult RansacKabsch(const std::vector<Vec3>& source, const std::vect
   bool any_hypothesis = false;
   int required = options.max_iterations;
   int it = 0;
+  // Room for the best and its alternatives, plus a few that may fall together after the refits.
+  Shortlist shortlist(options.alternatives > 0 ? size_t(options.alternatives) + 4 : 0,
+                      options.alternative_rotation_deg, options.alternative_translation_m);
   std::vector<Vec3> s3(3), t3(3);
   for (; it < required; ++it) {
     const uint32_t i0 = BoundedDraw(rng, uint32_t(n));
@@ -199,6 +285,7 @@ RansacKabschResult RansacKabsch(const std::vector<Vec3>& source, const std::vect
     any_hypothesis = true;
     double sum = 0;
     const int count = Score(source, target, T, th, nullptr, &sum);
+    if (count >= 3) shortlist.Offer(T, count, sum);
     if (count > best_count || (count == best_count && sum < best_sum)) {
       best_count = count;
       best_sum = sum;
@@ -217,27 +304,32 @@ RansacKabschResult RansacKabsch(const std::vector<Vec3>& source, const std::vect
   // Least-squares refit on all inliers, re-selecting them under the refit, until the set settles.
   std::vector<int> inliers;
   double sum = 0;
-  Score(source, target, best_T, th, &inliers, &sum);
   Mat4 T = best_T;
-  for (int round = 0; round < 5 && inliers.size() >= 3; ++round) {
-    std::vector<Vec3> s, t;
-    s.reserve(inliers.size());
-    t.reserve(inliers.size());
-    for (int i : inliers) {
-      s.push_back(source[i]);
-      t.push_back(target[i]);
+  Refit(source, target, th, &T, &inliers, &sum);
+
+  // Alternatives: the other shortlisted hypotheses, refitted, kept when still apart from the best
+  // and from each other.
+  if (options.alternatives > 0) {
+    std::vector<RansacAlternative> alts;
+    for (const Mat4& h : shortlist.Hypotheses()) {
+      if (!Apart(h, best_T, options.alternative_rotation_deg, options.alternative_translation_m)) continue;
+      RansacAlternative a;
+      a.target_from_source = h;
+      double s2 = 0;
+      Refit(source, target, th, &a.target_from_source, &a.inliers, &s2);
+      if (a.inliers.size() < 3) continue;
+      a.rmse_m = std::sqrt(s2 / double(a.inliers.size()));
+      bool apart = Apart(a.target_from_source, T, options.alternative_rotation_deg, options.alternative_translation_m);
+      for (const RansacAlternative& b : alts)
+        apart = apart && Apart(a.target_from_source, b.target_from_source, options.alternative_rotation_deg,
+                               options.alternative_translation_m);
+      if (apart) alts.push_back(std::move(a));
     }
-    Mat4 refit;
-    if (!Kabsch(s, t, &refit)) break;
-    std::vector<int> next;
-    double next_sum = 0;
-    Score(source, target, refit, th, &next, &next_sum);
-    if (next.size() < inliers.size()) break;  // the refit must not lose support
-    const bool settled = next == inliers;
-    T = refit;
-    inliers.swap(next);
-    sum = next_sum;
-    if (settled) break;
+    std::stable_sort(alts.begin(), alts.end(), [](const RansacAlternative& a, const RansacAlternative& b) {
+      return a.inliers.size() > b.inliers.size();
+    });
+    if (alts.size() > size_t(options.alternatives)) alts.resize(options.alternatives);
+    result.alternatives = std::move(alts);
   }
 
   result.inliers = inliers;
