@@ -24,11 +24,13 @@
 
 #include <Eigen/Eigenvalues>
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <limits>
 #include <numeric>
 #include <random>
 #include <sstream>
+#include <thread>
 
 #include "core/common/error.h"
 #include "core/registration/plane_util.h"
@@ -435,12 +437,112 @@ bool FitVoxels(const std::vector<uint32_t>& vox, const std::vector<Eigen::Vector
   return planes_detail::FitPlane(vox.size(), [&](size_t i) { return pts[vox[i]].cast<double>(); }, fit);
 }
 
+// Number of distinct integer cells (u, v) among n: a bitmap over their bounding box when that is
+// small (it stays in cache), else a hash set of PackCell(u, v, 0). Both count the same: the packing
+// is one to one over a box under 2^21 cells a side, and larger boxes use the hash set. The memory
+// is kept in the object and reused from call to call.
+class CellCounter {
+ public:
+  template <typename CellOf>
+  size_t Count(size_t n, CellOf&& cell_of) {
+    if (n == 0) return 0;
+    auto [u0, v0] = cell_of(0);
+    int64_t u1 = u0, v1 = v0;
+    for (size_t i = 1; i < n; ++i) {
+      const auto [u, v] = cell_of(i);
+      u0 = std::min(u0, u);
+      u1 = std::max(u1, u);
+      v0 = std::min(v0, v);
+      v1 = std::max(v1, v);
+    }
+    const uint64_t du = static_cast<uint64_t>(u1 - u0) + 1, dv = static_cast<uint64_t>(v1 - v0) + 1;
+    constexpr uint64_t kMaxSide = uint64_t{1} << 21;
+    if (du < kMaxSide && dv < kMaxSide && du * dv <= std::max<uint64_t>(uint64_t{1} << 16, 16 * n)) {
+      bits_.assign((du * dv + 63) / 64, 0);
+      size_t count = 0;
+      for (size_t i = 0; i < n; ++i) {
+        const auto [u, v] = cell_of(i);
+        const uint64_t at = static_cast<uint64_t>(u - u0) * dv + static_cast<uint64_t>(v - v0);
+        const uint64_t bit = uint64_t{1} << (at & 63);
+        count += (bits_[at >> 6] & bit) ? 0 : 1;
+        bits_[at >> 6] |= bit;
+      }
+      return count;
+    }
+    map_.Reserve(n / 4 + 16);
+    for (size_t i = 0; i < n; ++i) {
+      const auto [u, v] = cell_of(i);
+      map_.Insert(PackCell(u, v, 0), 0);
+    }
+    return map_.size();
+  }
+
+ private:
+  std::vector<uint64_t> bits_;
+  CellMap map_;
+};
+
+// planes_detail::ConvexHull2D (the same vertices in the same order) with its lexicographic sort
+// done in buckets of x: a counting sort on a bucket index that never decreases with x, then each
+// small bucket sorted by the same comparison, which gives the same sequence as one sort of the
+// whole set (points that compare equal are the same point). Only +0 and -0 compare equal without
+// being the same, so point sets with a zero coordinate go to ConvexHull2D itself. `scratch` is
+// working memory kept by the caller.
+std::vector<Eigen::Vector2d> Hull2D(std::vector<Eigen::Vector2d> p, std::vector<Eigen::Vector2d>* scratch) {
+  const size_t n = p.size();
+  double xmin = 0, xmax = 0;
+  for (size_t i = 0; i < n; ++i) {
+    if (p[i].x() == 0 || p[i].y() == 0) return planes_detail::ConvexHull2D(std::move(p));
+    xmin = i == 0 ? p[i].x() : std::min(xmin, p[i].x());
+    xmax = i == 0 ? p[i].x() : std::max(xmax, p[i].x());
+  }
+  auto less = [](const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
+    return a.x() < b.x() || (a.x() == b.x() && a.y() < b.y());
+  };
+  const size_t nb = std::max<size_t>(1, n / 8);
+  if (n >= 64 && xmax > xmin) {
+    const double scale = static_cast<double>(nb) / (xmax - xmin);
+    auto bucket = [&](const Eigen::Vector2d& q) {
+      return std::min(nb - 1, static_cast<size_t>((q.x() - xmin) * scale));
+    };
+    std::vector<uint32_t> start(nb + 1, 0);
+    for (const Eigen::Vector2d& q : p) ++start[bucket(q) + 1];
+    for (size_t b = 0; b < nb; ++b) start[b + 1] += start[b];
+    std::vector<Eigen::Vector2d>& out = *scratch;
+    out.resize(n);
+    std::vector<uint32_t> fill(start.begin(), start.end() - 1);
+    for (const Eigen::Vector2d& q : p) out[fill[bucket(q)]++] = q;
+    for (size_t b = 0; b < nb; ++b) std::sort(out.begin() + start[b], out.begin() + start[b + 1], less);
+    std::copy(out.begin(), out.end(), p.begin());
+  } else {
+    std::sort(p.begin(), p.end(), less);
+  }
+  // The monotone chain of ConvexHull2D on the sorted points.
+  p.erase(std::unique(p.begin(), p.end()), p.end());
+  if (p.size() < 3) return p;
+  auto cross = [](const Eigen::Vector2d& o, const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
+    return (a.x() - o.x()) * (b.y() - o.y()) - (a.y() - o.y()) * (b.x() - o.x());
+  };
+  std::vector<Eigen::Vector2d> h(2 * p.size());
+  size_t k = 0;
+  for (size_t i = 0; i < p.size(); ++i) {
+    while (k >= 2 && cross(h[k - 2], h[k - 1], p[i]) <= 0) --k;
+    h[k++] = p[i];
+  }
+  for (size_t i = p.size() - 1, t = k + 1; i > 0; --i) {
+    while (k >= t && cross(h[k - 2], h[k - 1], p[i - 1]) <= 0) --k;
+    h[k++] = p[i - 1];
+  }
+  h.resize(k - 1);
+  return h;
+}
+
 // A found patch as a Plane: the fit oriented towards the origin, the patch's voxel count, rms,
 // area (occupied cells of `area_cell` on the plane), convex outline and labels. Inliers and colour
 // come from AssignFullCloudInliers.
 Plane BuildPlane(const planes_detail::PlaneFit& fit, const std::vector<uint32_t>& voxels,
                  const std::vector<Eigen::Vector3f>& pts, const Eigen::Vector3d& origin, double area_cell, int id,
-                 CellMap* cells_scratch) {
+                 CellCounter* cell_counter, std::vector<Eigen::Vector2d>* hull_scratch) {
   const double cos_label = std::cos(kLabelAngleDeg * kDeg), sin_label = std::sin(kLabelAngleDeg * kDeg);
   Plane pl;
   pl.id = id;
@@ -455,22 +557,21 @@ Plane BuildPlane(const planes_detail::PlaneFit& fit, const std::vector<uint32_t>
   planes_detail::PlaneBasis(n, &e1, &e2);
   std::vector<Eigen::Vector2d> uv;
   uv.reserve(voxels.size());
-  CellMap& cells = *cells_scratch;
-  cells.Reserve(voxels.size() / 4 + 16);  // an area cell holds about four voxels; the map grows if not
-  const double inv = 1.0 / area_cell;
   for (uint32_t v : voxels) {
     const Eigen::Vector3d p = pts[v].cast<double>();
     const double dist = pl.SignedDistance(p);
     ss += dist * dist;
     const Eigen::Vector3d q = p - pl.centroid;
     uv.emplace_back(q.dot(e1), q.dot(e2));
-    cells.Insert(PackCell(static_cast<int64_t>(std::floor(uv.back().x() * inv)),
-                          static_cast<int64_t>(std::floor(uv.back().y() * inv)), 0),
-                 0);
   }
   pl.rms_m = std::sqrt(ss / voxels.size());
-  pl.area_m2 = cells.size() * area_cell * area_cell;
-  for (const Eigen::Vector2d& h : planes_detail::ConvexHull2D(std::move(uv)))
+  const double inv = 1.0 / area_cell;
+  const size_t cells = cell_counter->Count(uv.size(), [&](size_t i) {
+    return std::pair<int64_t, int64_t>(static_cast<int64_t>(std::floor(uv[i].x() * inv)),
+                                       static_cast<int64_t>(std::floor(uv[i].y() * inv)));
+  });
+  pl.area_m2 = cells * area_cell * area_cell;
+  for (const Eigen::Vector2d& h : Hull2D(std::move(uv), hull_scratch))
     pl.outline.push_back(pl.centroid + h.x() * e1 + h.y() * e2);
   const double az = std::abs(n.z());
   pl.horizontal = az >= cos_label;
@@ -606,18 +707,21 @@ std::vector<Plane> ExtractPlanes(const Cloud& cloud, const Eigen::Vector3d& orig
   seeds.reserve(nv);
   std::vector<float> sx, sy, sz, snx, sny, snz, sfree;
   PatchSplitter splitter(&sort_buffers);
-  CellMap area_cells;
+  CellCounter area_cells;
   std::vector<std::vector<uint32_t>> parts(threads);
   for (int round = 0; round < max_rounds && found.size() < max_found; ++round) {
     CheckCancel(job);
     ReportProgress(job, 0.2 + 0.75 * round / max_rounds, "planes: RANSAC");
-    // Compact the pool.
-    pool.erase(std::remove_if(pool.begin(), pool.end(), [&](uint32_t i) { return !alive[i]; }), pool.end());
-    if (pool.size() < static_cast<size_t>(options.min_points)) break;
-    // Seeds: planar points of the pool.
+    // Compact the pool; seeds: its planar points.
     seeds.clear();
-    for (uint32_t i : pool)
+    size_t kept = 0;
+    for (const uint32_t i : pool) {
+      if (!alive[i]) continue;
+      pool[kept++] = i;
       if (w.curvature[i] < kPlanarCurvature) seeds.push_back(i);
+    }
+    pool.resize(kept);
+    if (pool.size() < static_cast<size_t>(options.min_points)) break;
     if (seeds.size() < 3) break;
     // Score sample drawn from the pool.
     sample.clear();
@@ -711,16 +815,13 @@ std::vector<Plane> ExtractPlanes(const Cloud& cloud, const Eigen::Vector3d& orig
       // at the voxel scale, so voxel-size cells would leave holes).
       Eigen::Vector3d e1, e2;
       planes_detail::PlaneBasis(f.fit.normal, &e1, &e2);
-      CellMap& cells = area_cells;
-      cells.Reserve(patch.voxels.size() / 4 + 16);
       const double inv = 1.0 / area_cell;
-      for (uint32_t v : patch.voxels) {
-        const Eigen::Vector3d q = w.pts[v].cast<double>() - f.fit.centroid;
-        cells.Insert(PackCell(static_cast<int64_t>(std::floor(q.dot(e1) * inv)),
-                              static_cast<int64_t>(std::floor(q.dot(e2) * inv)), 0),
-                     0);
-      }
-      const double area = cells.size() * area_cell * area_cell;
+      const size_t cells = area_cells.Count(patch.voxels.size(), [&](size_t i) {
+        const Eigen::Vector3d q = w.pts[patch.voxels[i]].cast<double>() - f.fit.centroid;
+        return std::pair<int64_t, int64_t>(static_cast<int64_t>(std::floor(q.dot(e1) * inv)),
+                                           static_cast<int64_t>(std::floor(q.dot(e2) * inv)));
+      });
+      const double area = cells * area_cell * area_cell;
       if (area < options.min_area_m2) continue;
       f.voxels = std::move(patch.voxels);
       found.push_back(std::move(f));
@@ -746,11 +847,26 @@ std::vector<Plane> ExtractPlanes(const Cloud& cloud, const Eigen::Vector3d& orig
   });
   if (order.size() > static_cast<size_t>(options.max_planes)) order.resize(options.max_planes);
   planes.resize(order.size());
-  for (size_t k = 0; k < order.size(); ++k) {
-    const Found& f = found[order[k]];
-    planes[k] = BuildPlane(f.fit, f.voxels, w.pts, origin, area_cell, static_cast<int>(k), &area_cells);
-    for (uint32_t v : f.voxels) label[v] = static_cast<int>(k);
+  {
+    // Planes are built independently, largest first, each thread with its own working memory.
+    const int workers = std::max(1, std::min<int>(threads, static_cast<int>(order.size())));
+    std::vector<CellCounter> counters(workers);
+    std::vector<std::vector<Eigen::Vector2d>> hulls(workers);
+    std::atomic<size_t> next{0};
+    auto work = [&](int t) {
+      for (size_t k = next++; k < order.size(); k = next++) {
+        const Found& f = found[order[k]];
+        planes[k] =
+            BuildPlane(f.fit, f.voxels, w.pts, origin, area_cell, static_cast<int>(k), &counters[t], &hulls[t]);
+      }
+    };
+    std::vector<std::thread> pool_threads;
+    for (int t = 1; t < workers; ++t) pool_threads.emplace_back(work, t);
+    work(0);
+    for (auto& th : pool_threads) th.join();
   }
+  for (size_t k = 0; k < order.size(); ++k)
+    for (uint32_t v : found[order[k]].voxels) label[v] = static_cast<int>(k);
   AssignFullCloudInliers(cloud, w, label, thr, threads, &planes);
   ReportProgress(job, 1.0, "planes: done");
   return planes;
@@ -893,8 +1009,10 @@ Plane GrowPlane(const Cloud& cloud, size_t seed_index, const Eigen::Vector3d& or
   }
   CheckCancel(job);
   ReportProgress(job, 0.9, "plane from seed: outline");
-  CellMap area_cells;
-  std::vector<Plane> planes{BuildPlane(fit, current, w.pts, origin, 2.0 * options.voxel_m, id, &area_cells)};
+  CellCounter area_cells;
+  std::vector<Eigen::Vector2d> hull_scratch;
+  std::vector<Plane> planes{
+      BuildPlane(fit, current, w.pts, origin, 2.0 * options.voxel_m, id, &area_cells, &hull_scratch)};
   std::vector<int> label(nv, -1);
   for (uint32_t v : current) label[v] = 0;
   AssignFullCloudInliers(cloud, w, label, thr, threads, &planes);
