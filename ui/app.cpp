@@ -697,6 +697,8 @@ Mat4 App::DisplayPose(int i) const {
       const PairResult* r = model_.LatestCoarse();
       if (r && r->coarse && r->coarse->success) return world_from_target * r->coarse->target_from_source;
       if (r && r->plane_coarse && r->plane_coarse->success) return world_from_target * r->plane_coarse->target_from_source;
+      if (r && r->geometry_coarse && r->geometry_coarse->success)
+        return world_from_target * r->geometry_coarse->target_from_source;
       return current;
     }
     case PoseView::kFine: {
@@ -1193,7 +1195,7 @@ void App::DrawRegistrationSection() {
   station_combo("source", model_.source(), false);
   int cm = int(options_.coarse_mode);
   ImGui::SetNextItemWidth(200);
-  ImGui::Combo("coarse from", &cm, "photos, else planes\0photos\0planes\0");
+  ImGui::Combo("coarse from", &cm, "photos, else planes, else geometry\0photos\0planes\0geometry (FPFH)\0");
   options_.coarse_mode = CoarseMode(cm);
   if (ImGui::TreeNode("coarse options")) {
     float h = float(options_.coarse.surf.hessian_threshold), r = float(options_.coarse.match.ratio),
@@ -1265,6 +1267,12 @@ void App::DrawResultsSection() {
   if (r.plane_coarse)
     ImGui::Text("coarse from planes: agreement %.2f, %d hypotheses%s", r.plane_coarse->agreement,
                 r.plane_coarse->hypotheses, r.plane_coarse->success ? "" : (" - " + r.plane_coarse->reason).c_str());
+  if (r.geometry_coarse) {
+    const GeometryCoarseResult& g = *r.geometry_coarse;
+    ImGui::TextWrapped("coarse from geometry: %d correspondences, %d inliers, agreement %.2f (runner-up %.2f)%s",
+                       g.correspondences, g.inliers, g.agreement, g.runner_up_agreement,
+                       g.success ? "" : (" - " + g.reason).c_str());
+  }
   if (r.fine) {
     const auto& f = *r.fine;
     ImGui::Text("fine: %zu plane pairs, %d used, RMSE %.4f m (before %.4f)", f.plane_pairs.size(), f.used_plane_pairs,
@@ -1855,6 +1863,12 @@ bool App::ExecuteScriptCommand(const ScriptCommand& c) {
     model_.stations()[i].colour_mode =
         c.args[1] == "view" ? std::nullopt : std::optional<ColourMode>(ParseColourMode(c.args[1]));
     MarkSync();
+  } else if (n == "coarse-from") {
+    const std::string& v = c.args[0];
+    options_.coarse_mode = v == "photos"   ? CoarseMode::kPhotos
+                           : v == "planes" ? CoarseMode::kPlanes
+                           : v == "geometry" ? CoarseMode::kGeometry
+                                             : CoarseMode::kAuto;
   } else if (n == "drop") {
     for (const auto& f : c.args) drops_.push_back(f);
     return false;

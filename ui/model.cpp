@@ -177,7 +177,9 @@ const RegistrationStep* Model::LatestStep(const std::string& target, const std::
 const PairResult* Model::LatestCoarse() const {
   for (size_t i = position_; i-- > 0;) {
     const auto& h = history_[i];
-    if (h.target == target_ && h.source == source_ && h.result.coarse) return &h.result;
+    if (h.target == target_ && h.source == source_ &&
+        (h.result.coarse || h.result.plane_coarse || h.result.geometry_coarse))
+      return &h.result;
   }
   return nullptr;
 }

@@ -96,7 +96,8 @@ class Model {
   const RegistrationStep* Redo();
   // The latest step still in effect for the pair (target, source), or null.
   const RegistrationStep* LatestStep(const std::string& target, const std::string& source) const;
-  // The latest result in effect with a coarse (fine) part for the selected pair.
+  // The latest result in effect with a coarse part (from photos, planes or geometry) or a fine part for
+  // the selected pair.
   const PairResult* LatestCoarse() const;
   const PairResult* LatestFine() const;
   size_t history_size() const { return history_.size(); }

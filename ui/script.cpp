@@ -28,7 +28,9 @@ const std::map<std::string, Spec>& Specs() {
       {"save", {1, 1}},          {"quit", {0, 0}},            {"expect-status", {2, 3}},
       {"click-mode", {1, 1}},    {"click", {2, 2}},           {"click-point", {4, 4}},
       {"seed-plane", {4, 4}},    {"select-plane-pair", {1, 1}}, {"pair-picked-planes", {0, 0}},
-      {"drop", {1, 64}},         {"station-colour", {2, 2}},  {"station-color", {2, 2}},         {"expect-planes", {2, 2}}, {"expect-picked-planes", {2, 2}}, {"expect-selected-plane-pair", {1, 1}},
+      {"coarse-from", {1, 1}},   {"drop", {1, 64}},           {"station-colour", {2, 2}},
+      {"station-color", {2, 2}}, {"expect-planes", {2, 2}},   {"expect-picked-planes", {2, 2}},
+      {"expect-selected-plane-pair", {1, 1}},
   };
   return specs;
 }
@@ -103,6 +105,9 @@ std::vector<ScriptCommand> ParseScript(const std::string& text, const std::strin
       if ((n == "reject-plane-pair" || n == "force-plane-pair") && !(IsInt(c.args[0]) && IsInt(c.args[1])))
         Fail(source, line, n + " expects two plane ids");
       if (n == "click-mode") ParseClickMode(c.args[0]);
+      if (n == "coarse-from" && c.args[0] != "auto" && c.args[0] != "photos" && c.args[0] != "planes" &&
+          c.args[0] != "geometry")
+        Fail(source, line, "coarse-from expects auto, photos, planes or geometry, got '" + c.args[0] + "'");
       if (n == "click" && !(IsNumber(c.args[0]) && IsNumber(c.args[1])))
         Fail(source, line, "click expects X Y (view pixels)");
       if ((n == "click-point" || n == "seed-plane") &&

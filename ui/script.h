@@ -3,6 +3,7 @@
 // starts a comment. Used for end-to-end tests and demos; an error ends the program non-zero.
 //
 //   open PROJECT                 select-pair TARGET SOURCE      run coarse|fine|all
+//   coarse-from auto|photos|planes|geometry   (how the next coarse step aligns the pair)
 //   wait                         show-planes on|off             show-matches on|off
 //   show-normals on|off          show-correspondences on|off    camera top|front|side|fit
 //   colour-mode photo|station|intensity|plane                   point-size N

@@ -366,3 +366,19 @@ TEST(GuiScript, DroppedCloudFilesBecomeStationsAndABrokenOneIsNamed) {
   EXPECT_EQ(fs::path(saved.stations[2].source.path).filename(), "corner.pcd");
   EXPECT_EQ(fs::path(saved.stations[4].source.path).filename(), "cut.ply");
 }
+
+TEST(GuiScript, CoarseFromTheCloudsGeometryAlone) {
+  REQUIRE_DISPLAY();
+  const std::string dir = ScratchDir("gui_geometry");
+  const std::string script = WriteScript("geometry.txt", "select-pair S1 S2\ncoarse-from geometry\nrun all\n"
+                                                         "expect-status S2 fine\npose coarse\nexport " +
+                                                             dir + "/result.json\nquit\n");
+  std::string out;
+  const int rc = RunStationreg("gui " + SmallSite() + " --width 1024 --height 700 --script " + script, &out);
+  ASSERT_EQ(rc, 0) << out;
+  std::ifstream rf(dir + "/result.json");
+  ASSERT_TRUE(rf.good());
+  const nlohmann::json pair = nlohmann::json::parse(rf).at("pairs").at(0);
+  EXPECT_EQ(pair.at("status"), "ok");
+  EXPECT_EQ(pair.at("coarse_method"), "geometry") << pair.dump();
+}

@@ -80,6 +80,8 @@ TEST(UiScript, RejectsBadArguments) {
   EXPECT_THROW(ParseScript("reject-plane-pair a b\n"), InputError);
   EXPECT_NO_THROW(ParseScript("camera top\ncolour-mode plane\nshow-planes on\norbit 90 10\npose original\n"));
   EXPECT_THROW(ParseScript("click-mode lasso\n"), InputError);
+  EXPECT_THROW(ParseScript("coarse-from guesswork\n"), InputError);
+  EXPECT_NO_THROW(ParseScript("coarse-from geometry\n"));
   EXPECT_THROW(ParseScript("click 10\n"), InputError);
   EXPECT_THROW(ParseScript("click-point S1 1 two 3\n"), InputError);
   EXPECT_THROW(ParseScript("seed-plane S1 1 2\n"), InputError);
