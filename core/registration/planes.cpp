@@ -229,7 +229,10 @@ void EstimateNormals(Working* w, double radius, int threads, SortBuffers* buf) {
   };
   size_t nc = 0;
   for (size_t r = 0; r < n; ++r) nc += (r == 0 || order.Key(r) != order.Key(r - 1)) ? 1 : 0;
+  // The cells' keys go into the sort's spare buffer (its memory is already in use).
   std::vector<uint64_t> keys;
+  keys.swap(buf->tmp);
+  keys.clear();
   std::vector<uint32_t> starts;
   keys.reserve(nc);
   starts.reserve(nc + 1);
@@ -324,6 +327,7 @@ void EstimateNormals(Working* w, double radius, int threads, SortBuffers* buf) {
       }
     }
   });
+  buf->tmp.swap(keys);
 }
 
 struct Patch {
@@ -371,6 +375,7 @@ class PatchSplitter {
     order.Sort(max_key, 1);
     // Cells in key order; cell_of_[k]: the cell of voxels[k].
     cell_key_.clear();
+    cell_key_.reserve(n);
     cell_of_.resize(n);
     for (size_t r = 0; r < n; ++r) {
       const uint64_t kr = order.Key(r);
@@ -784,10 +789,12 @@ std::vector<Plane> ExtractPlanes(const Cloud& cloud, const Eigen::Vector3d& orig
     for (int pass = 0; pass < 2; ++pass) {
       ParallelFor(pool.size(), threads, [&](size_t b, size_t e, int t) {
         parts[t].clear();
+        parts[t].reserve(e - b);
         for (size_t q = b; q < e; ++q)
           if (is_inlier(pool[q], best_n, best_d)) parts[t].push_back(pool[q]);
       });
       inl.clear();
+      inl.reserve(pool.size());
       for (auto& part : parts) {
         inl.insert(inl.end(), part.begin(), part.end());
         part.clear();
