@@ -1,13 +1,14 @@
 // RANSAC plane segmentation of a station cloud.
 //
 // The cloud is subsampled to voxel_m (one centroid per occupied voxel), normals come from PCA over
-// a block neighbourhood of about normal_radius_m (moments summed on a hash grid), then planes are found one after the
-// other: each round draws hypotheses (a planar seed point and its normal) with a fixed seed, scores
-// them on a sample of the points still unassigned (distance within distance_threshold_m and normal
-// within normal_angle_deg), takes all inliers of the best, refits, and splits them into connected
-// patches (cells of connectivity_m, 26-connected). Each patch large enough becomes a Plane, refit by
-// least squares on its own inliers. The assigned points leave the pool and the next round starts;
-// rounds go on until no plane is left, and the max_planes patches with most inliers are kept.
+// a block neighbourhood of about normal_radius_m (moments summed over sorted grid cells), then
+// planes are found one after the other: each round draws hypotheses (a planar seed point and its
+// normal) with a fixed seed, scores them on a sample of the points still unassigned (distance within
+// distance_threshold_m and normal within normal_angle_deg), takes all inliers of the best, refits,
+// and splits them into connected patches (cells of connectivity_m, 26-connected). Each patch large
+// enough becomes a Plane, refit by least squares on its own inliers. The assigned points leave the
+// pool and the next round starts; rounds go on until no plane is left, and the max_planes patches
+// with most inliers are kept.
 //
 // Orientation and labels: a plane's normal points towards the scanner origin. "horizontal" means the
 // normal is within 10 degrees of the station's z axis (up or down); "vertical" means the normal is
