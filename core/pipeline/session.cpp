@@ -429,7 +429,7 @@ PairResult Session::RegisterPair(const std::string& target, const std::string& s
       }
     }
     std::string geometry_failure;
-    if (!have && options.coarse_mode == CoarseMode::kGeometry) {
+    if (!have && (options.coarse_mode == CoarseMode::kAuto || options.coarse_mode == CoarseMode::kGeometry)) {
       // The clouds' shape alone: local descriptors matched between the stations, verified by how much
       // of the source they bring onto the target, and refused when the scene allows more than one answer.
       r.geometry_coarse = GeometryCoarseRegister(T.cloud, dt.origin, S.cloud, ds.origin, options.geometry_coarse,
@@ -474,31 +474,84 @@ PairResult Session::RegisterPair(const std::string& target, const std::string& s
     r.fine = FineRegister(T.cloud, dt.planes, S.cloud, ds.planes, initial, options.fine, choices,
                           SubJob(job, 0.6, 0.8).get());
     std::string icp_note;
+    // Fraction of the source's sample points within the ICP's final distance of a target point under T:
+    // how well a pose fits the whole clouds.
+    const auto fit = [&](const Mat4& T) {
+      const auto g = impl_->Grid(ti, options.icp.max_distance_end_m);
+      const std::vector<size_t> sample = Sample(S.cloud.size(), 20000);
+      const Mat3 R = T.topLeftCorner<3, 3>();
+      const Vec3 t = T.topRightCorner<3, 1>();
+      size_t close = 0;
+      for (size_t i : sample)
+        if (std::isfinite(g->Nearest(R * S.cloud.positions[i].cast<double>() + t))) ++close;
+      return sample.empty() ? 0.0 : static_cast<double>(close) / sample.size();
+    };
     if (options.fine_icp && (!r.fine->success || r.fine->coarse_fallback_axis)) {
       // The planes left something free: only the whole clouds' geometry may fix it, and only when
       // the ICP's normal matrix shows that it does.
       const Mat4 start = r.fine->success ? r.fine->target_from_source : initial;
       r.icp = PointToPlaneIcp(T.cloud, S.cloud, start, options.icp, SubJob(job, 0.8, 0.9).get());
-      const IcpResult& ic = *r.icp;
-      std::ostringstream os;
-      os.precision(3);
-      os << "conditioning " << ic.conditioning << " (weakest: " << ic.weakest_direction << "), residual "
-         << ic.rmse_m << " m, overlap " << ic.fitness << ", " << ic.iterations << " iterations";
+      auto describe = [](const IcpResult& ic) {
+        std::ostringstream os;
+        os.precision(3);
+        os << "conditioning " << ic.conditioning << " (weakest: " << ic.weakest_direction << "), residual "
+           << ic.rmse_m << " m, overlap " << ic.fitness << ", " << ic.iterations << " iterations";
+        return os.str();
+      };
       const std::string planes_said =
           r.fine->success ? "planes left a direction free (kept from the coarse estimate)"
                           : "planes failed (" + (r.fine->reason.empty() ? std::string("no consistent plane pairs")
                                                                         : r.fine->reason) + ")";
-      if (ic.success) {
-        icp_note = planes_said + "; point-to-plane ICP on the full clouds fixed it, " + os.str();
+      if (r.icp->success) {
+        icp_note = planes_said + "; point-to-plane ICP on the full clouds fixed it, " + describe(*r.icp);
         r.fine->method = r.fine->success ? "planes+icp" : "icp";
         r.fine->success = true;
+        r.fine->coarse_fallback_axis = false;
         r.fine->reason.clear();
-        r.fine->target_from_source = ic.target_from_source;
+        r.fine->target_from_source = r.icp->target_from_source;
       } else {
-        icp_note = planes_said + "; point-to-plane ICP on the full clouds did not fix it: " + ic.reason + "; " + os.str();
-        if (!r.fine->success) r.fine->reason += "; point-to-plane ICP on the full clouds did not fix it: " + ic.reason;
+        icp_note = planes_said + "; point-to-plane ICP on the full clouds did not fix it: " + r.icp->reason + "; " +
+                   describe(*r.icp);
+        if (!r.fine->success) r.fine->reason += "; point-to-plane ICP on the full clouds did not fix it: " + r.icp->reason;
       }
       r.fine->notes.push_back(icp_note);
+    }
+    if (r.fine->success && r.fine->coarse_fallback_axis) {
+      // A direction the planes leave free and nothing else fixed comes from the coarse estimate. That
+      // stands only when the coarse estimate is good along it on its own terms and the planes' solve
+      // does not pull the clouds apart: a coarse estimate from photos carries its predicted error (it
+      // was accepted on it), a geometric one is good to about its voxel only; and the planes' solve
+      // must fit the whole clouds at least as well as the coarse estimate it started from.
+      std::string doubt;
+      if (r.coarse_method == "geometry") {
+        doubt = "a direction the planes leave free is not taken from a geometric coarse estimate (good to about its " +
+                Fixed(r.geometry_coarse ? r.geometry_coarse->voxel_m : 0.0, 3) + " m voxel only)";
+      } else {
+        const double fit_fine = fit(r.fine->target_from_source), fit_coarse = fit(initial);
+        if (fit_fine < fit_coarse) {
+          doubt = "the planes' solve fits the whole clouds worse than the coarse estimate it started from (" +
+                  Fixed(100 * fit_fine, 1) + "% against " + Fixed(100 * fit_coarse, 1) + "% of " + source + " within " +
+                  Fixed(options.icp.max_distance_end_m, 3) + " m of " + target + ")";
+        }
+      }
+      if (!doubt.empty()) {
+        // Last chance: the whole clouds from the coarse estimate itself.
+        std::optional<IcpResult> again;
+        if (options.fine_icp) {
+          again = PointToPlaneIcp(T.cloud, S.cloud, initial, options.icp, SubJob(job, 0.9, 0.95).get());
+        }
+        if (again && again->success) {
+          r.fine->notes.push_back(doubt + "; point-to-plane ICP on the full clouds from the coarse estimate fixed it");
+          r.icp = *again;
+          r.fine->method = "icp";
+          r.fine->coarse_fallback_axis = false;
+          r.fine->target_from_source = again->target_from_source;
+        } else {
+          r.fine->success = false;
+          r.fine->reason = "the planes leave a direction free and nothing else fixes it: " + doubt;
+          if (again) r.fine->reason += "; point-to-plane ICP on the full clouds from the coarse estimate: " + again->reason;
+        }
+      }
     }
     if (!r.fine->success) {
       return fail("fine step failed: " + (r.fine->reason.empty() ? std::string("no consistent plane pairs") : r.fine->reason) +

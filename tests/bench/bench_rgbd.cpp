@@ -1,5 +1,6 @@
 // Whole-pipeline registration (Session::RegisterProject: depth -> cloud, colour, SURF, planes, coarse
-// by photos with the planes fallback, fine plane-to-plane, no-overlap checks) on the real 7-Scenes
+// by photos, else planes, else geometry (FPFH), fine plane-to-plane with the whole-cloud ICP where the
+// planes leave a direction free, no-overlap checks) on the real 7-Scenes
 // redkitchen station pairs, side by side with Open3D 0.16's standard pipeline (FPFH + RANSAC, then
 // point-to-plane ICP, ../shared/tools/open3d_baseline.py's functions and settings) on the same pairs
 // in the same run. Per difficulty bin: pairs, success at (2 deg, 5 cm) and (5 deg, 10 cm), median
