@@ -256,10 +256,13 @@ void GeometryCoarseOptions::Check() const {
 
 double GeometryVoxel(const Cloud& target, const Cloud& source, const GeometryCoarseOptions& options) {
   options.Check();
+  // Surfaces keep about (1 / voxel)^2 voxels: grow by the square root of the excess (at least a quarter),
+  // so that a cloud far over the limit takes a few counts, not dozens.
   double v = options.voxel_m;
   for (int k = 0; k < 60; ++k) {
-    if (std::max(CountVoxels(target, v), CountVoxels(source, v)) <= static_cast<size_t>(options.max_points)) break;
-    v *= 1.25;
+    const size_t n = std::max(CountVoxels(target, v), CountVoxels(source, v));
+    if (n <= static_cast<size_t>(options.max_points)) break;
+    v *= std::max(1.25, 0.95 * std::sqrt(static_cast<double>(n) / options.max_points));
   }
   return v;
 }

@@ -20,8 +20,8 @@ namespace stationreg {
 
 struct GeometryCoarseOptions {
   // Both clouds are averaged on this voxel grid; when either would keep more than max_points
-  // points, the voxel grows (by a quarter at a time) until neither does, so a large site costs no
-  // more than a room. Every radius below is in units of the voxel actually used.
+  // points, the voxel grows (by at least a quarter at a time) until neither does, so a large site
+  // costs no more than a room. Every radius below is in units of the voxel actually used.
   double voxel_m = 0.05;
   int max_points = 12000;
   // Normals: PCA over the nearest normal_max_neighbours points within normal_radius_voxels.
