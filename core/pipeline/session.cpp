@@ -512,7 +512,8 @@ PairResult Session::RegisterPair(const std::string& target, const std::string& s
       } else {
         icp_note = planes_said + "; point-to-plane ICP on the full clouds did not fix it: " + r.icp->reason + "; " +
                    describe(*r.icp);
-        if (!r.fine->success) r.fine->reason += "; point-to-plane ICP on the full clouds did not fix it: " + r.icp->reason;
+        if (!r.fine->success)
+          r.fine->reason += "; point-to-plane ICP on the full clouds did not fix it: " + r.icp->reason;
       }
       r.fine->notes.push_back(icp_note);
     }
@@ -549,7 +550,8 @@ PairResult Session::RegisterPair(const std::string& target, const std::string& s
         } else {
           r.fine->success = false;
           r.fine->reason = "the planes leave a direction free and nothing else fixes it: " + doubt;
-          if (again) r.fine->reason += "; point-to-plane ICP on the full clouds from the coarse estimate: " + again->reason;
+          if (again)
+            r.fine->reason += "; point-to-plane ICP on the full clouds from the coarse estimate: " + again->reason;
         }
       }
     }

@@ -6,6 +6,8 @@
 #include <random>
 
 #include "core/common/error.h"
+#include "core/io/cloud_io.h"
+#include "core/io/project_io.h"
 #include "core/pipeline/pipeline.h"
 #include "core/registration/geometry_coarse.h"
 #include "tests/test_support.h"
@@ -368,6 +370,29 @@ TEST(GeometryCoarsePipeline, WhenEverythingFailsTheReasonNamesWhatWasTried) {
   EXPECT_NE(r.reason.find("planes:"), std::string::npos) << r.reason;
   EXPECT_NE(r.reason.find("geometry:"), std::string::npos) << r.reason;
   EXPECT_TRUE(r.target_from_source.isIdentity());
+}
+
+TEST(GeometryCoarseCli, RegisterTakesCoarseGeometryAndNamesItAmongTheChoices) {
+  // The curved stations written to files: `--coarse geometry` registers them (exit 0) and the JSON
+  // says so; an unknown mode is bad input (exit 2) and the message lists the geometry among the choices.
+  Project p = CurvedStations(Motion());
+  const std::string dir = test::ScratchDir("geometry_cli");
+  p.path = dir + "/p.stationreg.json";
+  for (Station& s : p.stations) {
+    WritePly(dir + "/" + s.source.path, s.cloud);
+    s.cloud = Cloud{};
+    s.loaded = false;
+  }
+  SaveProject(p, p.path);
+  std::string out;
+  const std::string args = "register '" + p.path + "' --coarse geometry --quiet --json '" + dir + "/r.json'";
+  EXPECT_EQ(test::RunStationreg(args, &out), 0) << out;
+  const ProjectResult r = ReadResultJson(dir + "/r.json");
+  ASSERT_EQ(r.pairs.size(), 1u);
+  EXPECT_EQ(r.pairs[0].coarse_method, "geometry");
+  EXPECT_TRUE(r.pairs[0].ok);
+  EXPECT_EQ(test::RunStationreg("register '" + p.path + "' --coarse shapes --quiet", &out), 2);
+  EXPECT_NE(out.find("geometry"), std::string::npos) << out;
 }
 
 }  // namespace
