@@ -511,6 +511,14 @@ std::string ReportHtml(const Session& session, const ProjectResult& result, cons
       h << "<p>Coarse from planes: " << (c.success ? "ok" : Esc(c.reason)) << ", agreement " << F(100 * c.agreement, 1)
         << "% of source points, " << c.hypotheses << " hypotheses.</p>";
     }
+    if (p.geometry_coarse) {
+      const GeometryCoarseResult& g = *p.geometry_coarse;
+      h << "<p>Coarse from the clouds' geometry (FPFH): " << (g.success ? "ok" : Esc(g.reason)) << ", "
+        << g.correspondences << " descriptor matches, " << g.inliers << " inliers (RMSE " << F(g.rmse_m * 1000, 1)
+        << " mm) at a " << F(g.voxel_m * 100, 1) << " cm voxel, agreement " << F(100 * g.agreement, 1)
+        << "% of source points, best clearly different alternative " << F(100 * g.runner_up_agreement, 1) << "%.</p>";
+      for (const auto& n : g.notes) h << "<p class='note'>" << Esc(n) << "</p>";
+    }
     if (p.fine) {
       const FineResult& f = *p.fine;
       h << "<h3>Fine registration (plane to plane)</h3><table><tr><th>candidate plane pairs</th><th>used</th>"

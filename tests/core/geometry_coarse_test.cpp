@@ -3,6 +3,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <fstream>
+#include <iterator>
 #include <random>
 
 #include "core/common/error.h"
@@ -385,8 +387,12 @@ TEST(GeometryCoarseCli, RegisterTakesCoarseGeometryAndNamesItAmongTheChoices) {
   }
   SaveProject(p, p.path);
   std::string out;
-  const std::string args = "register '" + p.path + "' --coarse geometry --quiet --json '" + dir + "/r.json'";
+  const std::string args = "register '" + p.path + "' --coarse geometry --quiet --json '" + dir + "/r.json' --report '" +
+                           dir + "/report.html'";
   EXPECT_EQ(test::RunStationreg(args, &out), 0) << out;
+  std::ifstream report(dir + "/report.html");
+  const std::string html((std::istreambuf_iterator<char>(report)), std::istreambuf_iterator<char>());
+  EXPECT_NE(html.find("Coarse from the clouds' geometry (FPFH): ok"), std::string::npos) << "the report shows the step";
   const ProjectResult r = ReadResultJson(dir + "/r.json");
   ASSERT_EQ(r.pairs.size(), 1u);
   EXPECT_EQ(r.pairs[0].coarse_method, "geometry");
