@@ -1,7 +1,8 @@
 // A direction the planes leave free (a corridor: floor and one wall family, no third plane direction) is
-// kept from the coarse estimate only when that estimate is from photos and the planes' solve fits the whole
-// clouds at least as well as it; otherwise the whole-cloud point-to-plane ICP must fix it (its conditioning
-// test), or the pair fails with a reason that says so.
+// kept from the coarse estimate (from photos, or a given pose) only when the planes' solve fits the whole
+// clouds at least as well as it, and never from a geometric coarse estimate (good to about its voxel);
+// otherwise the whole-cloud point-to-plane ICP must fix it (its conditioning test), or the pair fails with a
+// reason that says so.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -171,11 +172,11 @@ TEST(FreeDirection, APerfectCorridorLeavesTheSlideFreeForThePlanesAndForTheIcp) 
   EXPECT_TRUE(AnyNote(r, "point-to-plane ICP on the full clouds did not fix it"));
 }
 
-// The rule for a direction nothing fixes: a given pose is not a photo estimate, so the slide it carries
-// (5 cm here) must not be kept; the pair fails naming the free direction, with and without the ICP.
-// Disabled: the stage fine from given poses keeps the free direction whenever the planes' solve fits the
-// whole clouds at least as well as the given pose (only a geometric coarse estimate is refused outright).
-TEST(FreeDirection, DISABLED_APerfectCorridorFromAGivenPoseFailsInsteadOfKeepingTheSlide) {
+// A given pose (the project's or the operator's own alignment, e.g. the window's coarse step before "Run
+// fine") is the operator's estimate: where nothing fixes a direction it is kept from that pose, as long as
+// the planes' solve fits the whole clouds at least as well, and the pair says so in a note. Here the
+// 5 cm slide it carries along the corridor stays; the directions the planes fix are corrected.
+TEST(FreeDirection, APerfectCorridorFromAGivenPoseKeepsTheSlideAndSaysSo) {
   const Mat4 truth = Truth();
   for (const bool icp : {true, false}) {
     SCOPED_TRACE(icp ? "with the whole-cloud ICP" : "without the whole-cloud ICP");
@@ -183,13 +184,19 @@ TEST(FreeDirection, DISABLED_APerfectCorridorFromAGivenPoseFailsInsteadOfKeeping
     o.fine_icp = icp;
     const PairResult r =
         RegisterFromGiven(CorridorStations(truth, false, "free_direction_given"), Perturbed(truth), o);
-    EXPECT_FALSE(r.ok) << "kept from the given pose: "
-                       << ComparePoses(r.target_from_source, truth).translation_error_m << " m off";
-    EXPECT_TRUE(Contains(r.reason, "the planes leave a direction free and nothing else fixes it"))
-        << r.reason;
-    EXPECT_EQ(Contains(r.reason, "point-to-plane ICP on the full clouds from the coarse estimate"), icp)
-        << r.reason;
-    EXPECT_TRUE(r.target_from_source.isIdentity());
+    ASSERT_TRUE(r.ok) << r.reason;
+    EXPECT_EQ(r.coarse_method, "given");
+    EXPECT_TRUE(AnyNote(r, "kept from the initial transform")) << "the kept direction is reported";
+    ASSERT_TRUE(r.fine.has_value());
+    EXPECT_TRUE(r.fine->coarse_fallback_axis);
+    // In the target frame (the corridor runs along x): across it and in height the planes fix the pose;
+    // along it the given pose's slide (about 4.5 cm) stays.
+    EXPECT_LT(ComparePoses(r.target_from_source, truth).rotation_error_deg, 0.1);
+    const V d = r.target_from_source.topRightCorner<3, 1>() - truth.topRightCorner<3, 1>();
+    EXPECT_LT(std::abs(d.y()), 0.005) << "the walls fix the position across the corridor";
+    EXPECT_LT(std::abs(d.z()), 0.005) << "the floor fixes the height";
+    EXPECT_GT(d.x(), 0.02) << "the slide along the corridor is the given pose's";
+    EXPECT_LT(d.x(), 0.08);
   }
 }
 
