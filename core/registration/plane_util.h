@@ -273,11 +273,9 @@ inline void PlaneBasis(const Eigen::Vector3d& n, Eigen::Vector3d* e1, Eigen::Vec
   *e2 = n.cross(*e1);
 }
 
-// Convex hull of 2D points (Andrew's monotone chain), counter-clockwise, no repeated end point.
-inline std::vector<Eigen::Vector2d> ConvexHull2D(std::vector<Eigen::Vector2d> p) {
-  std::sort(p.begin(), p.end(), [](const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
-    return a.x() < b.x() || (a.x() == b.x() && a.y() < b.y());
-  });
+// Andrew's monotone chain over points already sorted by (x, y): the convex hull, counter-clockwise, no
+// repeated end point.
+inline std::vector<Eigen::Vector2d> MonotoneChainHull(std::vector<Eigen::Vector2d> p) {
   p.erase(std::unique(p.begin(), p.end()), p.end());
   if (p.size() < 3) return p;
   auto cross = [](const Eigen::Vector2d& o, const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
@@ -295,6 +293,14 @@ inline std::vector<Eigen::Vector2d> ConvexHull2D(std::vector<Eigen::Vector2d> p)
   }
   h.resize(k - 1);
   return h;
+}
+
+// Convex hull of 2D points (Andrew's monotone chain), counter-clockwise, no repeated end point.
+inline std::vector<Eigen::Vector2d> ConvexHull2D(std::vector<Eigen::Vector2d> p) {
+  std::sort(p.begin(), p.end(), [](const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
+    return a.x() < b.x() || (a.x() == b.x() && a.y() < b.y());
+  });
+  return MonotoneChainHull(std::move(p));
 }
 
 // True when q lies inside (or on) the counter-clockwise convex polygon h.

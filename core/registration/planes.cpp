@@ -523,24 +523,7 @@ std::vector<Eigen::Vector2d> Hull2D(std::vector<Eigen::Vector2d> p, std::vector<
   } else {
     std::sort(p.begin(), p.end(), less);
   }
-  // The monotone chain of ConvexHull2D on the sorted points.
-  p.erase(std::unique(p.begin(), p.end()), p.end());
-  if (p.size() < 3) return p;
-  auto cross = [](const Eigen::Vector2d& o, const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
-    return (a.x() - o.x()) * (b.y() - o.y()) - (a.y() - o.y()) * (b.x() - o.x());
-  };
-  std::vector<Eigen::Vector2d> h(2 * p.size());
-  size_t k = 0;
-  for (size_t i = 0; i < p.size(); ++i) {
-    while (k >= 2 && cross(h[k - 2], h[k - 1], p[i]) <= 0) --k;
-    h[k++] = p[i];
-  }
-  for (size_t i = p.size() - 1, t = k + 1; i > 0; --i) {
-    while (k >= t && cross(h[k - 2], h[k - 1], p[i - 1]) <= 0) --k;
-    h[k++] = p[i - 1];
-  }
-  h.resize(k - 1);
-  return h;
+  return planes_detail::MonotoneChainHull(std::move(p));
 }
 
 // A found patch as a Plane: the fit oriented towards the origin, the patch's voxel count, rms,
