@@ -65,6 +65,18 @@ struct E57Summary {
   std::vector<std::string> notes;
 };
 
+// E57's pinhole camera frame against ours. An E57 pinhole image's pose places a camera frame with x to
+// the right of the image, y up and the view along -z (the frame CloudCompare's camera sensor takes the pose
+// as; a real Matterport export needs the same turn); ours is OpenCV's, x right, y down, z forward
+// (method.md). The turn between them is half a turn about x, its own inverse:
+//   world_from_camera(ours) = world_from_camera(E57) * E57CameraFromOurCamera().
+inline Mat4 E57CameraFromOurCamera() {
+  Mat4 m = Mat4::Identity();
+  m(1, 1) = -1;
+  m(2, 2) = -1;
+  return m;
+}
+
 // Header, the CRCs of the pages it reads, the XML only (no point data is read).
 E57Summary InspectE57(const std::string& path);
 

@@ -95,6 +95,8 @@ ScanFileInfo InspectE57File(const std::string& path, JobControl* job) {
       }
     }
     im.world_from_camera = e.world_from_camera.value_or(Mat4::Identity());
+    // A pinhole's E57 camera frame looks along -z with y up; ours looks along +z with y down.
+    if (e.kind == E57ImageInfo::Kind::kPinhole) im.world_from_camera = im.world_from_camera * E57CameraFromOurCamera();
     im.blob_extension = e.blob_format == "png" ? ".png" : ".jpg";
     info.images.push_back(im);
   }

@@ -142,6 +142,9 @@ E57ExportStats ExportE57(const Project& project, const ProjectResult& result, co
         w.associated_scan_name = s.id;
         w.camera = E57CameraOf(project.Camera(im.camera), who, &stats.notes);
         w.camera.world_from_camera = r.world_from_station * im.station_from_camera;
+        // E57's pinhole frame looks along -z with y up (e57.h); ours along +z with y down.
+        if (w.camera.kind == E57ImageInfo::Kind::kPinhole)
+          w.camera.world_from_camera = *w.camera.world_from_camera * E57CameraFromOurCamera();
         w.blob = ReadBytes(file);
         w.camera.blob_format = BlobFormat(w.blob);
         if (w.camera.blob_format.empty()) {

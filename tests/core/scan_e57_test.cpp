@@ -184,7 +184,30 @@ TEST(E57Export, RegisteredJobReadsBackPerStationAndMergedWithFullPrecision) {
   Mat4 sfc = Mat4::Identity();
   sfc(0, 3) = 0.1;
   sfc(2, 3) = 0.2;
-  EXPECT_LT((*sum.images[0].world_from_camera - wb * sfc).cwiseAbs().maxCoeff(), 1e-9);
+  // The pose is E57's pinhole frame (x right, y up, looking along -z), half a turn about x from ours.
+  EXPECT_LT((*sum.images[0].world_from_camera - wb * sfc * E57CameraFromOurCamera()).cwiseAbs().maxCoeff(), 1e-9);
+  {
+    // A point our camera sees at pixel (u, v) lands on the same pixel through the E57 pose as a reader of the
+    // E57 frame projects it: depth -z, u = cx + f x / depth, v = cy - f y / depth.
+    const Vec3 in_ours(0.3, -0.2, 2.0);
+    const Vec3 world = (wb * sfc * in_ours.homogeneous()).head<3>();
+    const double u = 50 * in_ours.x() / in_ours.z() + 32, v = 55 * in_ours.y() / in_ours.z() + 24;
+    const Vec3 e = (InverseRigid(*sum.images[0].world_from_camera) * world.homogeneous()).head<3>();
+    const E57ImageInfo& im = sum.images[0];
+    const double depth = -e.z();
+    ASSERT_GT(depth, 0);
+    EXPECT_NEAR(im.principal_point_x + im.focal_length / im.pixel_width * e.x() / depth, u, 1e-6);
+    EXPECT_NEAR(im.principal_point_y - im.focal_length / im.pixel_height * e.y() / depth, v, 1e-6);
+  }
+  {
+    // Imported back, the photo sits where it was on its station, in our camera frame.
+    std::string log;
+    ASSERT_EQ(test::RunStationreg("import " + out + " --out " + dir + "/back.stationreg.json", &log), 0) << log;
+    const Project back = LoadProject(dir + "/back.stationreg.json");
+    ASSERT_EQ(back.stations.size(), 2u);
+    ASSERT_EQ(back.stations[1].images.size(), 1u);
+    EXPECT_LT((back.stations[1].images[0].station_from_camera - sfc).cwiseAbs().maxCoeff(), 1e-9);
+  }
   // Station A's points are its file's, millimetres kept at 5,000 km.
   const E57Scan ra = ReadE57Scan(out, 0);
   ASSERT_EQ(ra.cloud.size(), 103u);
