@@ -122,11 +122,16 @@ std::vector<CommandSpec> MakeCommands() {
                  h.controller().RemoveStation(Station(h.controller(), c.args[0]));
                  return false;
                }});
-  t.push_back({"export", "FILE", 1, 1,
+  t.push_back({"export", "FILE [merged]", 1, 2,
                "write the result in effect (.json, as register --json), the matches (.csv), the report (.html) or the "
-               "merged cloud (.ply .pcd .xyz .las) or the registered job (.e57, one scan per station)",
-               true, none, [](ScriptHost& h, const ScriptCommand& c) {
-                 h.controller().Export(c.args[0]);
+               "merged cloud (.ply .pcd .xyz .las) or the registered job (.e57, one scan per station; with `merged`, "
+               "one merged scan in world coordinates as export --merged)",
+               true,
+               [](const ScriptCommand& c) {
+                 if (c.args.size() == 2) OneOf(c, 1, {"merged"});
+               },
+               [](ScriptHost& h, const ScriptCommand& c) {
+                 h.controller().Export(c.args[0], c.args.size() == 2);
                  return !h.controller().busy();
                }});
   t.push_back({"answer", "WORD|N", 1, 1,

@@ -1337,7 +1337,7 @@ void Controller::SaveHandPoints(const std::string& path) {
 // ---------------------------------------------------------------------------------------------
 // Export
 
-void Controller::Export(const std::string& path) {
+void Controller::Export(const std::string& path, bool e57_merged) {
   if (!session_) {
     ReportError("nothing to export", "open a project and register it first");
     return;
@@ -1346,7 +1346,7 @@ void Controller::Export(const std::string& path) {
   const bool cloud =
       !(EndsWithI(path, ".json") || EndsWithI(path, ".csv") || EndsWithI(path, ".html") || EndsWithI(path, ".htm"));
   if (EndsWithI(path, ".csv")) {
-    DoExport(path, false);
+    DoExport(path, false, e57_merged);
     return;
   }
   std::vector<std::string> stale;
@@ -1358,7 +1358,7 @@ void Controller::Export(const std::string& path) {
   for (const auto& l : left)
     if (l.find(" (stale") == std::string::npos) unregistered.push_back(l);
   if (stale.empty() && unregistered.empty()) {
-    DoExport(path, false);
+    DoExport(path, false, e57_merged);
     return;
   }
   const std::string what = cloud ? "the merged cloud " + path : path;
@@ -1367,25 +1367,25 @@ void Controller::Export(const std::string& path) {
   if (!stale.empty()) {
     text += std::string(text.empty() ? "" : "\n") +
             "Stale (their poses rest on a link that no longer holds): " + Join(stale, "; ") + ".";
-    Ask({text, {"Leave stale stations out", "Include stale stations", "Cancel"}, [this, path](int k) {
+    Ask({text, {"Leave stale stations out", "Include stale stations", "Cancel"}, [this, path, e57_merged](int k) {
            if (k == 2) {
              model_.Info("export of " + path + " cancelled");
              return;
            }
-           DoExport(path, k == 1);
+           DoExport(path, k == 1, e57_merged);
          }});
   } else {
-    Ask({text, {"Export the others", "Cancel"}, [this, path](int k) {
+    Ask({text, {"Export the others", "Cancel"}, [this, path, e57_merged](int k) {
            if (k == 1) {
              model_.Info("export of " + path + " cancelled");
              return;
            }
-           DoExport(path, false);
+           DoExport(path, false, e57_merged);
          }});
   }
 }
 
-void Controller::DoExport(const std::string& path, bool include_stale) {
+void Controller::DoExport(const std::string& path, bool include_stale, bool e57_merged) {
   try {
     ProjectResult result = ResultInEffect(session_->project(), links_, derivation_, include_stale);
     // As `stationreg register --json` writes it: the options in force (every one, by its dotted name) and,
@@ -1405,9 +1405,11 @@ void Controller::DoExport(const std::string& path, bool include_stale) {
           ProjectForSaving(session_->project(), session_->project().path.empty()
                                                     ? (fs::current_path() / "untitled.stationreg.json").string()
                                                     : session_->project().path);
+      E57ExportOptions eo;
+      eo.merged = e57_merged;
       StartJob(JobKind::kExport, "export " + path,
-               [this, project, result, path](JobControl& job) -> std::function<void()> {
-                 auto stats = std::make_shared<E57ExportStats>(ExportE57(project, result, path, {}, &job));
+               [this, project, result, path, eo](JobControl& job) -> std::function<void()> {
+                 auto stats = std::make_shared<E57ExportStats>(ExportE57(project, result, path, eo, &job));
                  return [this, stats, path]() {
                    model_.Info(Fmt("exported %zu scans, %zu points and %zu images to %s", stats->scans_written,
                                    stats->points_written, stats->images_written, path.c_str()));

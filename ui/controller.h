@@ -166,9 +166,10 @@ class Controller {
   // The pairs in `stationreg align --points` form (target x,y,z then source x,y,z a line), written atomically.
   void SaveHandPoints(const std::string& path);
 
-  // Export: result JSON, matches CSV, HTML report or merged cloud (by extension). Asks first when
+  // Export: result JSON, matches CSV, HTML report, merged cloud or the registered job as E57 (by
+  // extension; `e57_merged`: one merged scan in world coordinates, as `export --merged`). Asks first when
   // stale stations would be included or stations are left out.
-  void Export(const std::string& path);
+  void Export(const std::string& path, bool e57_merged = false);
 
   // Jobs.
   void Poll();  // once a frame: applies a finished job's outcome
@@ -241,7 +242,7 @@ class Controller {
   void MakePairsExplicit();
   // Poses and statuses from the links in effect; called after every change of the history.
   void Rederive();
-  void DoExport(const std::string& path, bool include_stale);
+  void DoExport(const std::string& path, bool include_stale, bool e57_merged);
   void Ask(Question q);
   static void AppendCloudStations(Project* p, const std::vector<std::string>& clouds, std::string* said);
 

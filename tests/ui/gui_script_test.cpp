@@ -19,6 +19,7 @@
 #include <sstream>
 #include <tuple>
 
+#include "core/io/e57.h"
 #include "core/io/project_io.h"
 #include "core/pipeline/pipeline.h"
 #include "core/registration/planes.h"
@@ -1030,6 +1031,42 @@ TEST(GuiScript, QuitDuringAnExportOrARegistrationLeavesTheEarlierOutputsAndNoTem
   }
   EXPECT_EQ(FolderNames(dir), saved_files) << "a file was left or removed by the quit registration";
   for (const std::string& n : saved_files) EXPECT_EQ(FileText(dir + "/" + n), texts[n]) << n << " changed";
+}
+
+// The Export panel's E57 choices through the script: the registered job (one scan per station, its pose the
+// window's result) and, with `merged`, one merged scan of every station's points.
+TEST(GuiScript, ExportsTheRegisteredJobAndOneMergedScanAsE57) {
+  REQUIRE_DISPLAY();
+  const std::string dir = ScratchDir("gui_e57");
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const std::string script =
+      WriteScript("e57_export.txt", "register-all\nwait\nexport " + dir + "/result.json\nexport " + dir +
+                                        "/job.e57\nwait\nexport " + dir + "/merged.e57 merged\nwait\nquit\n");
+  std::string out;
+  ASSERT_EQ(RunStationreg("gui " + SmallSite() + " --width 1024 --height 700 --script " + script, &out), 0) << out;
+  using namespace stationreg;
+  const ProjectResult result = ReadResultJson(dir + "/result.json");
+  const E57Summary job = InspectE57(dir + "/job.e57");
+  ASSERT_EQ(job.scans.size(), 2u) << out;
+  uint64_t points = 0;
+  for (const E57ScanInfo& scan : job.scans) {
+    const auto it = result.stations.find(scan.name);
+    ASSERT_NE(it, result.stations.end()) << scan.name;
+    ASSERT_TRUE(scan.world_from_station && it->second.world_from_station) << scan.name;
+    EXPECT_LT((*scan.world_from_station - *it->second.world_from_station).cwiseAbs().maxCoeff(), 1e-9) << scan.name;
+    points += scan.points;
+  }
+  EXPECT_GT(job.images.size(), 0u) << "the stations' photos go with their scans";
+  const E57Summary merged = InspectE57(dir + "/merged.e57");
+  ASSERT_EQ(merged.scans.size(), 1u) << out;
+  EXPECT_EQ(merged.scans[0].points, points);
+  EXPECT_TRUE(merged.images.empty());
+  // Any other second word is refused when the script is read, before the window does anything.
+  const std::string bad = WriteScript("e57_bad.txt", "export " + dir + "/x.e57 twice\nquit\n");
+  EXPECT_NE(RunStationreg("gui " + SmallSite() + " --width 1024 --height 700 --script " + bad, &out), 0);
+  EXPECT_NE(out.find("expects merged, got 'twice'"), std::string::npos) << out;
+  EXPECT_FALSE(fs::exists(dir + "/x.e57"));
 }
 
 // An X display of our own (Xvfb) whose X resources say Xft.dpi 192, as a HiDPI desktop's do: GLFW reports

@@ -49,6 +49,7 @@ struct PanelState {
   float match_zoom = 1.0f, match_pan_x = 0, match_pan_y = 0;
   bool select_matches_tab = false;
   bool show_details = false;  // the pair card's raw notes
+  bool e57_merged = false;    // Export: the E57 as one merged scan, not one scan per station
   double last_frame_ms = 0;
   std::vector<InputEvent> input;  // this frame's mouse events
   ClickTracker clicks;            // left clicks and double clicks in the 3D view
