@@ -26,6 +26,8 @@ function(stationreg_add_tests dir label)
 endfunction()
 
 stationreg_add_tests(core core)
+# Files of real scanner sizes (several GB on disk); they skip when the disk has no room.
+stationreg_add_tests(large large)
 if(STATIONREG_BUILD_UI)
   stationreg_add_tests(ui ui stationreg_ui)
 endif()
