@@ -97,6 +97,19 @@ class App : public SceneSink, public ScriptHost {
     SyncScene(true);
     ClickInView(panels_, x, y);
   }
+  void DragView(double x0, double y0, double x1, double y1, bool turn, int steps) override {
+    SyncScene(true);
+    if (controller_.model().click_mode != ClickMode::kMoveSource) return;
+    panels_.moving_source = true;
+    panels_.turning_source = turn;
+    panels_.move_x = x0;
+    panels_.move_y = y0;
+    for (int k = 1; k <= steps; ++k) {
+      DragSource(panels_, x0 + (x1 - x0) * k / steps, y0 + (y1 - y0) * k / steps);
+      SyncScene(true);
+    }
+    panels_.moving_source = false;
+  }
   void ShowMatchesTab() override { panels_.select_matches_tab = true; }
   void Quit() override {
     quit_ = true;

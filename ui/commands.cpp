@@ -253,7 +253,7 @@ std::vector<CommandSpec> MakeCommands() {
                  h.controller().PairPickedPlanes();
                  return true;
                }});
-  t.push_back({"click-mode", "navigate|select-plane|seed-plane|pick-points", 1, 1,
+  t.push_back({"click-mode", "navigate|select-plane|seed-plane|pick-points|move-source", 1, 1,
                "what a left click in the 3D view does", false,
                [](const ScriptCommand& c) { ParseClickMode(c.args[0]); },
                [](ScriptHost& h, const ScriptCommand& c) {
@@ -384,6 +384,42 @@ std::vector<CommandSpec> MakeCommands() {
                true, none, [](ScriptHost& h, const ScriptCommand&) {
                  h.controller().AlignByHand();
                  return false;
+               }});
+  t.push_back({"move-source", "DX DY DZ YAW_DEG", 4, 4,
+               "move the selected pair's source by hand from where it is drawn: a turn of YAW_DEG (counter-clockwise "
+               "seen from above) about the vertical through its set-up point, then DX DY DZ metres (world)",
+               true, [](const ScriptCommand& c) { Numbers(c, 0, 4, "DX DY DZ YAW_DEG"); },
+               [](ScriptHost& h, const ScriptCommand& c) {
+                 h.controller().MoveSource(Vec3(std::stod(c.args[0]), std::stod(c.args[1]), std::stod(c.args[2])),
+                                           std::stod(c.args[3]));
+                 return true;
+               }});
+  t.push_back({"drag-source", "X0 Y0 X1 Y1 [turn]", 4, 5,
+               "a left drag in the 3D view in click-mode move-source: the source moves over the ground (with `turn`, "
+               "shift held: it turns about its set-up point)",
+               true,
+               [](const ScriptCommand& c) {
+                 Numbers(c, 0, 4, "X0 Y0 X1 Y1 (view pixels)");
+                 if (c.args.size() == 5) OneOf(c, 4, {"turn"});
+               },
+               [](ScriptHost& h, const ScriptCommand& c) {
+                 if (h.controller().model().click_mode != ClickMode::kMoveSource)
+                   throw InputError("drag-source moves nothing unless click-mode is move-source");
+                 h.DragView(std::stod(c.args[0]), std::stod(c.args[1]), std::stod(c.args[2]), std::stod(c.args[3]),
+                            c.args.size() == 5, 16);
+                 return true;
+               }});
+  t.push_back({"align-moved", "", 0, 0,
+               "align the selected pair from where its source was placed by hand, then the fine stage and the "
+               "acceptance tests, as `stationreg align --transform` with the transform it logs",
+               true, none, [](ScriptHost& h, const ScriptCommand&) {
+                 h.controller().AlignFromMovedSource();
+                 return false;
+               }});
+  t.push_back({"reset-moved", "", 0, 0, "draw the selected pair's source at its pose again", true, none,
+               [](ScriptHost& h, const ScriptCommand&) {
+                 h.controller().ResetMovedSource();
+                 return true;
                }});
   t.push_back({"save-hand-points", "FILE.csv", 1, 1,
                "write the picked point pairs as `stationreg align --points` reads them", true, none,

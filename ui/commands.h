@@ -27,6 +27,8 @@ class ScriptHost {
   // Where a point of a station's frame is drawn, in view pixels; false when not in the view.
   virtual bool StationPointToView(int station, const Vec3& local, double* x, double* y) = 0;
   virtual void ClickView(double x, double y) = 0;  // a left click in the 3D view
+  // A left drag in the 3D view from (x0, y0) to (x1, y1) in `steps` moves, shift held when `turn`.
+  virtual void DragView(double x0, double y0, double x1, double y1, bool turn, int steps) = 0;
   virtual void ShowMatchesTab() = 0;
   virtual void Quit() = 0;
   // An expectation of the command on script line `line` did not hold: the run ends with exit code 3.

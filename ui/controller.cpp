@@ -1238,21 +1238,26 @@ void Controller::ClearHandPoints() {
   MarkSync();
 }
 
-void Controller::AlignByHand() {
+bool Controller::HandPairReady() {
   if (!session_) {
     ReportError("no project is open", "open a project first");
-    return;
+    return false;
   }
   const int ti = model_.Find(model_.target()), si = model_.Find(model_.source());
   if (ti < 0 || si < 0 || ti == si) {
     ReportError("choose a target and a different source station", "pick them in the Registration panel");
-    return;
+    return false;
   }
   if (!model_.stations()[ti].loaded || !model_.stations()[si].loaded) {
     ReportError("station " + model_.stations()[model_.stations()[ti].loaded ? si : ti].id + " is not loaded",
                 "see its reason in the Stations panel and fix its files");
-    return;
+    return false;
   }
+  return true;
+}
+
+void Controller::AlignByHand() {
+  if (!HandPairReady()) return;
   if (hand_.target != model_.target() || hand_.source != model_.source() || hand_.pairs.size() < 3) {
     const size_t n = hand_.target == model_.target() && hand_.source == model_.source() ? hand_.pairs.size() : 0;
     ReportError(Fmt("an alignment by hand needs at least three point pairs (%zu picked on %s -> %s)", n,
@@ -1277,15 +1282,76 @@ void Controller::AlignByHand() {
     return;
   }
   hr->estimate_residuals = PairResiduals(hr->pairs, hr->estimate);
+  StartHandAlignment(manual, options, hr);
+}
+
+void Controller::MoveSource(const Vec3& d_world, double yaw_deg) {
+  if (!HandPairReady()) return;
+  const Project& project = session_->project();
+  const int ti = model_.Find(model_.target()), si = model_.Find(model_.source());
+  const Mat4 world_from_target = DisplayPose(model_, project, ti);
+  const Mat4 world_from_source = DisplayPose(model_, project, si);  // where it is drawn, moved or not
+  Model::MovedSource moved{model_.target(), model_.source(), Mat4::Identity()};
+  moved.target_from_source = InverseRigid(world_from_target) * MoveStation(world_from_source, d_world, yaw_deg);
+  model_.moved_source = moved;
+  MarkSync();
+}
+
+void Controller::ResetMovedSource() {
+  if (model_.moved_source) model_.Info(model_.moved_source->source + " is drawn at its pose again");
+  model_.moved_source.reset();
+  MarkSync();
+}
+
+std::optional<Mat4> Controller::MovedSource() const {
+  const auto& m = model_.moved_source;
+  if (m && m->target == model_.target() && m->source == model_.source()) return m->target_from_source;
+  return std::nullopt;
+}
+
+void Controller::AlignFromMovedSource() {
+  if (!HandPairReady()) return;
+  const std::optional<Mat4> moved = MovedSource();
+  if (!moved) {
+    ReportError(Fmt("%s has not been moved by hand", model_.source().c_str()),
+                "set the click mode to move the source, drag it over its place in the top view (shift+drag turns "
+                "it), then align from there");
+    return;
+  }
+  PipelineOptions options = options_;
+  options.stage = Stage::kFine;
+  ManualCoarse manual;
+  manual.target_from_source = *moved;
+  auto hr = std::make_shared<HandResult>();
+  hr->target = model_.target();
+  hr->source = model_.source();
+  hr->estimate = *moved;
+  try {
+    options.Check();
+  } catch (const std::exception& e) {
+    ReportError(e.what(), "correct the options");
+    return;
+  }
+  // The transform the fine stage starts from, as `stationreg align --transform` takes it.
+  std::string numbers;
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) numbers += Fmt("%s%.17g", r || c ? " " : "", (*moved)(r, c));
+  model_.Info(hr->source + " -> " + hr->target + " placed by hand: target_from_source " + numbers);
+  StartHandAlignment(manual, options, hr);
+}
+
+void Controller::StartHandAlignment(const ManualCoarse& manual, const PipelineOptions& options,
+                                    std::shared_ptr<HandResult> hr) {
   model_.pose_view = PoseView::kCurrent;
   const PlaneChoices choices = model_.choices();
   Session* session = session_.get();
+  const bool by_points = !hr->pairs.empty();
   StartJob(
       JobKind::kRegisterPair, "alignment by hand " + hr->source + " -> " + hr->target,
-      [this, session, manual, options, choices, hr](JobControl& job) -> std::function<void()> {
+      [this, session, manual, options, choices, hr, by_points](JobControl& job) -> std::function<void()> {
         hr->result = session->RegisterPairFrom(hr->target, hr->source, manual, options, choices, &job);
         if (hr->result.ok) hr->residuals = PairResiduals(hr->pairs, hr->result.target_from_source);
-        return [this, session, hr]() {
+        return [this, session, hr, by_points]() {
           if (session != session_.get()) return;
           RegistrationStep step;
           step.target = hr->target;
@@ -1294,10 +1360,18 @@ void Controller::AlignByHand() {
           step.result = hr->result;
           model_.PushStep(std::move(step));
           hand_result_ = *hr;
-          Rederive();
           const PairResult& r = hr->result;
-          model_.Info(Fmt("%s -> %s by hand: %zu point pairs, estimate residual %.1f mm", hr->source.c_str(),
-                          hr->target.c_str(), hr->pairs.size(), hr->estimate_rmse_m * 1000));
+          // An accepted result is where the source is drawn from now on.
+          if (r.ok && model_.moved_source && model_.moved_source->target == hr->target &&
+              model_.moved_source->source == hr->source)
+            model_.moved_source.reset();
+          Rederive();
+          if (by_points) {
+            model_.Info(Fmt("%s -> %s by hand: %zu point pairs, estimate residual %.1f mm", hr->source.c_str(),
+                            hr->target.c_str(), hr->pairs.size(), hr->estimate_rmse_m * 1000));
+          } else {
+            model_.Info(hr->source + " -> " + hr->target + " by hand: from where the operator placed the source");
+          }
           for (size_t k = 0; k < hr->pairs.size(); ++k)
             model_.Info(Fmt("  point pair %zu: %.1f mm under the estimate", k + 1, hr->estimate_residuals[k] * 1000) +
                         (k < hr->residuals.size() ? Fmt(", %.1f mm under the result", hr->residuals[k] * 1000)

@@ -163,6 +163,14 @@ class Controller {
   void RemoveHandPair(int k);
   void ClearHandPoints();
   void AlignByHand();
+  // The selected pair's source placed by hand: moved by d_world (metres) after a turn of yaw_deg
+  // (counter-clockwise seen from above) about the vertical through its set-up point, from where it is drawn.
+  // AlignFromMovedSource runs the fine stage from there with the same acceptance tests (`stationreg align
+  // --transform` with the transform it logs gives the same result); ResetMovedSource draws it at its pose again.
+  void MoveSource(const Vec3& d_world, double yaw_deg);
+  void ResetMovedSource();
+  std::optional<Mat4> MovedSource() const;  // target_from_source, when the selected pair's source was moved
+  void AlignFromMovedSource();
   // The pairs in `stationreg align --points` form (target x,y,z then source x,y,z a line), written atomically.
   void SaveHandPoints(const std::string& path);
 
@@ -243,6 +251,8 @@ class Controller {
   // Poses and statuses from the links in effect; called after every change of the history.
   void Rederive();
   void DoExport(const std::string& path, bool include_stale, bool e57_merged);
+  bool HandPairReady();  // a project, a pair of two loaded stations; else reports what is missing
+  void StartHandAlignment(const ManualCoarse& manual, const PipelineOptions& options, std::shared_ptr<HandResult> hr);
   void Ask(Question q);
   static void AppendCloudStations(Project* p, const std::vector<std::string>& clouds, std::string* said);
 

@@ -42,7 +42,9 @@ ClickMode ParseClickMode(const std::string& s) {
   if (s == "select-plane") return ClickMode::kSelectPlane;
   if (s == "seed-plane") return ClickMode::kSeedPlane;
   if (s == "pick-points") return ClickMode::kPickPoints;
-  throw InputError("click mode must be navigate, select-plane, seed-plane or pick-points, got '" + s + "'");
+  if (s == "move-source") return ClickMode::kMoveSource;
+  throw InputError("click mode must be navigate, select-plane, seed-plane, pick-points or move-source, got '" + s +
+                   "'");
 }
 
 const char* ClickModeName(ClickMode m) {
@@ -51,6 +53,7 @@ const char* ClickModeName(ClickMode m) {
     case ClickMode::kSelectPlane: return "select-plane";
     case ClickMode::kSeedPlane: return "seed-plane";
     case ClickMode::kPickPoints: return "pick-points";
+    case ClickMode::kMoveSource: return "move-source";
   }
   return "navigate";
 }

@@ -24,7 +24,9 @@ enum class CameraPreset { kFit, kTop, kFront, kSide };
 // What a left click (press and release without dragging) does in the 3D view; dragging always
 // moves the camera.
 // kPickPoints: a point of the selected pair's target or source for the alignment by hand.
-enum class ClickMode { kNavigate, kSelectPlane, kSeedPlane, kPickPoints };
+// kMoveSource: the left button drags the selected pair's source over the ground (shift: turns it about the
+// vertical through its set-up point) instead of turning the camera.
+enum class ClickMode { kNavigate, kSelectPlane, kSeedPlane, kPickPoints, kMoveSource };
 // Mouse buttons in the 3D view. kCloudCompare: left rotates, right and middle pan, wheel zooms,
 // double-click sets the pivot. kVtk: left rotates, shift+left and middle pan, right zooms.
 enum class MouseStyle { kCloudCompare, kVtk };
@@ -168,6 +170,14 @@ class Model {
   bool edl = false;
   bool lod = true;
   int lod_budget = 300000;  // points drawn while the camera moves
+  // The selected pair's source as the operator placed it (moved and turned in the 3D view or by numbers in
+  // the Align by hand tab): drawn at world_from_target * target_from_source while the pair is selected, and the
+  // coarse estimate the fine stage starts from when the operator aligns from it.
+  struct MovedSource {
+    std::string target, source;
+    Mat4 target_from_source = Mat4::Identity();
+  };
+  std::optional<MovedSource> moved_source;
   // Planes (Plane::id) picked for pairing by hand, -1 = none.
   int hand_target_plane = -1, hand_source_plane = -1;
   // Links (target, source) the operator dropped: left out of the links in effect, whatever ran on them,

@@ -31,6 +31,9 @@ std::string Fmt(const char* f, ...) {
 
 Mat4 DisplayPose(const Model& model, const Project& project, int i) {
   const Mat4 current = PoseOf(project, i);
+  if (model.moved_source && model.moved_source->target == model.target() &&
+      model.moved_source->source == model.source() && i == model.Find(model.source()))
+    return PoseOf(project, model.Find(model.target())) * model.moved_source->target_from_source;
   if (model.pose_view == PoseView::kCurrent) return current;
   if (i != model.Find(model.source())) return current;
   const Mat4 world_from_target = PoseOf(project, model.Find(model.target()));
@@ -54,6 +57,38 @@ Mat4 DisplayPose(const Model& model, const Project& project, int i) {
     case PoseView::kCurrent: break;
   }
   return current;
+}
+
+Mat4 MoveStation(const Mat4& world_from_station, const Vec3& d, double yaw_deg) {
+  const Vec3 o = world_from_station.topRightCorner<3, 1>();
+  const Eigen::Matrix3d r = Eigen::AngleAxisd(yaw_deg * M_PI / 180.0, Vec3::UnitZ()).toRotationMatrix();
+  Mat4 out = world_from_station;
+  out.topLeftCorner<3, 3>() = r * world_from_station.topLeftCorner<3, 3>();
+  out.topRightCorner<3, 1>() = o + d;
+  return out;
+}
+
+std::optional<Vec3> GroundDrag(const Eigen::Vector2d& at, const Eigen::Vector2d& x1, const Eigen::Vector2d& y1,
+                               double dx, double dy) {
+  // Pixels per metre along world x and y near the point: a 2x2 map from ground metres to pixels.
+  Eigen::Matrix2d j;
+  j.col(0) = x1 - at;
+  j.col(1) = y1 - at;
+  const double scale = std::max(j.col(0).norm(), j.col(1).norm());
+  if (!(scale > 0) || std::abs(j.determinant()) < 1e-3 * scale * scale) return std::nullopt;
+  const Eigen::Vector2d m = j.inverse() * Eigen::Vector2d(dx, dy);
+  return Vec3(m.x(), m.y(), 0);
+}
+
+double GroundTurnDeg(const Eigen::Vector2d& at, const Eigen::Vector2d& x1, const Eigen::Vector2d& y1,
+                     const Eigen::Vector2d& from, const Eigen::Vector2d& to) {
+  const Eigen::Vector2d u = from - at, v = to - at;
+  if (u.norm() < 1e-9 || v.norm() < 1e-9) return 0;
+  // The sweep in view pixels (y down), then its sense on the ground: seen from above, world x then y turn
+  // counter-clockwise on the screen, which in y-down pixels is a negative determinant.
+  const double sweep = std::atan2(u.x() * v.y() - u.y() * v.x(), u.dot(v));
+  const double det = (x1 - at).x() * (y1 - at).y() - (x1 - at).y() * (y1 - at).x();
+  return (det < 0 ? -sweep : sweep) * 180.0 / M_PI;
 }
 
 std::vector<PlaneStyle> PlaneStyles(const Model& model, const std::vector<Plane>& planes, int station, int ti, int si) {

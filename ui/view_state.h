@@ -31,9 +31,24 @@ struct UiScale {
 UiScale ChooseUiScale(float override_scale, float content_scale_x, float content_scale_y, int window_width,
                       int framebuffer_width);
 
-// The pose station i is drawn at: its current pose, except the selected pair's source under
-// PoseView original / coarse / fine (the target stays where it is).
+// The pose station i is drawn at: its current pose, except the selected pair's source where the operator
+// moved it (Model::moved_source) or under PoseView original / coarse / fine (the target stays where it is).
 Mat4 DisplayPose(const Model& model, const Project& project, int i);
+
+// The operator's move of a station: world_from_station moved by `d` (world metres) after a turn of `yaw_deg`
+// (counter-clockwise seen from above) about the world's vertical through the station's set-up point (its origin).
+Mat4 MoveStation(const Mat4& world_from_station, const Vec3& d, double yaw_deg);
+
+// A drag in the 3D view as a move over the ground: the world displacement along the horizontal plane through a
+// point whose view pixel is `at`, with `x1` and `y1` the pixels of that point plus 1 m along world x and y,
+// that carries the point's pixel by (dx, dy). None when the view sees the plane edge-on.
+std::optional<Vec3> GroundDrag(const Eigen::Vector2d& at, const Eigen::Vector2d& x1, const Eigen::Vector2d& y1,
+                               double dx, double dy);
+// A drag as a turn about the vertical through the point at pixel `at` (x1, y1 as for GroundDrag): the angle the
+// cursor sweeps around it from `from` to `to`, in degrees counter-clockwise seen from above (as MoveStation
+// takes it), whichever side the view looks from.
+double GroundTurnDeg(const Eigen::Vector2d& at, const Eigen::Vector2d& x1, const Eigen::Vector2d& y1,
+                     const Eigen::Vector2d& from, const Eigen::Vector2d& to);
 
 // Styles of station i's planes: grey, paired planes of the selected pair in their pair's colour
 // (rejected dark red), the selected plane pair brighter, planes picked for pairing by hand white.

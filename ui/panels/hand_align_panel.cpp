@@ -5,11 +5,70 @@
 #include <imgui.h>
 
 #include <algorithm>
+#include <cmath>
 
 #include "ui/panels/panels.h"
 #include "ui/view_state.h"
 
 namespace stationreg::ui {
+
+// The other way: place the source by hand (Cyclone's visual alignment): drag it over the ground in the 3D view
+// (best from the top view), shift+drag to turn it, or step it by numbers; then align from there.
+namespace {
+
+void DrawMoveSource(PanelState& s) {
+  Controller& c = *s.controller;
+  Model& m = c.model();
+  ImGui::Separator();
+  bool moving = m.click_mode == ClickMode::kMoveSource;
+  if (ImGui::Checkbox("move the source in the 3D view", &moving)) {
+    m.click_mode = moving ? ClickMode::kMoveSource : ClickMode::kNavigate;
+    c.MarkSync();
+  }
+  ImGui::SameLine();
+  if (ImGui::SmallButton("top view")) s.scene->ApplyCamera(CameraPreset::kTop);
+  ImGui::SameLine();
+  HelpMarker(
+      "Drag the source with the left button over its place on the target, best in the top view; shift+drag turns it "
+      "about its set-up point. The steps below move it by fixed amounts. 'Align from here' runs the fine stage from "
+      "where it is drawn, with the usual acceptance tests.");
+  ImGui::SetNextItemWidth(70 * s.scale);
+  ImGui::DragFloat("m", &s.move_step_m, 0.01f, 0.001f, 10.0f, "%.3f");
+  ImGui::SameLine();
+  ImGui::SetNextItemWidth(70 * s.scale);
+  ImGui::DragFloat("deg a step", &s.move_step_deg, 0.1f, 0.01f, 90.0f, "%.2f");
+  ImGui::BeginDisabled(c.busy());
+  const double d = s.move_step_m, a = s.move_step_deg;
+  if (ImGui::SmallButton("-x")) c.MoveSource(Vec3(-d, 0, 0), 0);
+  ImGui::SameLine();
+  if (ImGui::SmallButton("+x")) c.MoveSource(Vec3(d, 0, 0), 0);
+  ImGui::SameLine();
+  if (ImGui::SmallButton("-y")) c.MoveSource(Vec3(0, -d, 0), 0);
+  ImGui::SameLine();
+  if (ImGui::SmallButton("+y")) c.MoveSource(Vec3(0, d, 0), 0);
+  ImGui::SameLine();
+  if (ImGui::SmallButton("down")) c.MoveSource(Vec3(0, 0, -d), 0);
+  ImGui::SameLine();
+  if (ImGui::SmallButton("up")) c.MoveSource(Vec3(0, 0, d), 0);
+  ImGui::SameLine();
+  if (ImGui::SmallButton("turn left")) c.MoveSource(Vec3::Zero(), a);
+  ImGui::SameLine();
+  if (ImGui::SmallButton("turn right")) c.MoveSource(Vec3::Zero(), -a);
+  const std::optional<Mat4> t = c.MovedSource();
+  ImGui::BeginDisabled(!t);
+  if (ImGui::Button("Align from here")) c.AlignFromMovedSource();
+  ImGui::SameLine();
+  if (ImGui::Button("Back to its pose")) c.ResetMovedSource();
+  ImGui::EndDisabled();
+  ImGui::EndDisabled();
+  if (t) {
+    ImGui::SameLine();
+    ImGui::Text("heading %.2f deg, (%.3f, %.3f, %.3f) m in %s's frame", std::atan2((*t)(1, 0), (*t)(0, 0)) * 180 / M_PI,
+                (*t)(0, 3), (*t)(1, 3), (*t)(2, 3), m.target().c_str());
+  }
+}
+
+}  // namespace
 
 void DrawHandAlignTab(PanelState& s) {
   Controller& c = *s.controller;
@@ -72,6 +131,7 @@ void DrawHandAlignTab(PanelState& s) {
       ImGui::Text("; the fine stage moved it by %.3f deg, %.1f mm", d.rotation_error_deg, d.translation_error_m * 1000);
     }
   }
+  DrawMoveSource(s);
   if (!this_pair || hp.pairs.empty()) return;
   if (ImGui::BeginTable("hand", 6, ImGuiTableFlags_RowBg | ImGuiTableFlags_ScrollY | ImGuiTableFlags_BordersInnerH,
                         ImVec2(0, std::max(60.0f, ImGui::GetContentRegionAvail().y)))) {

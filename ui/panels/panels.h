@@ -50,6 +50,11 @@ struct PanelState {
   bool select_matches_tab = false;
   bool show_details = false;  // the pair card's raw notes
   bool e57_merged = false;    // Export: the E57 as one merged scan, not one scan per station
+  // A drag of the selected pair's source in the 3D view (ClickMode::kMoveSource): the cursor's last pixel.
+  bool moving_source = false;
+  bool turning_source = false;  // shift held at the press: the drag turns the source
+  double move_x = 0, move_y = 0;
+  float move_step_m = 0.1f, move_step_deg = 1.0f;  // the Align by hand tab's steps
   double last_frame_ms = 0;
   std::vector<InputEvent> input;  // this frame's mouse events
   ClickTracker clicks;            // left clicks and double clicks in the 3D view
@@ -71,6 +76,10 @@ void DrawExportSection(PanelState& s);
 void Draw3DView(PanelState& s);
 // A click in the 3D view at view pixels: a pick limited to the selected pair, given to the controller.
 void ClickInView(PanelState& s, double x, double y);
+// One step of a drag of the selected pair's source (ClickMode::kMoveSource) from the last cursor pixel
+// (s.move_x, s.move_y) to (x, y): over the ground through its set-up point, or with s.turning_source a turn about
+// its vertical.
+void DragSource(PanelState& s, double x, double y);
 // Bottom: photo matches, plane pairs, link graph, log, changes, explanation, alignment by hand.
 void DrawBottomPanel(PanelState& s);
 void DrawMatchesTab(PanelState& s);

@@ -43,6 +43,27 @@ void ClickInView(PanelState& s, double x, double y) {
   c.Pick(p);
 }
 
+void DragSource(PanelState& s, double x, double y) {
+  Controller& c = *s.controller;
+  const Session* session = c.session();
+  const Model& m = c.model();
+  const int si = m.Find(m.source());
+  if (!session || si < 0) return;
+  const Vec3 o = DisplayPose(m, session->project(), si).topRightCorner<3, 1>();
+  double ax, ay, xx, xy, yx, yy;
+  if (!s.scene->WorldToView(o, &ax, &ay) || !s.scene->WorldToView(o + Vec3::UnitX(), &xx, &xy) ||
+      !s.scene->WorldToView(o + Vec3::UnitY(), &yx, &yy))
+    return;
+  const Eigen::Vector2d at(ax, ay), x1(xx, xy), y1(yx, yy);
+  if (s.turning_source) {
+    c.MoveSource(Vec3::Zero(), GroundTurnDeg(at, x1, y1, {s.move_x, s.move_y}, {x, y}));
+  } else if (const auto d = GroundDrag(at, x1, y1, x - s.move_x, y - s.move_y)) {
+    c.MoveSource(*d, 0);
+  }
+  s.move_x = x;
+  s.move_y = y;
+}
+
 void Draw3DView(PanelState& s) {
   Controller& c = *s.controller;
   Model& m = c.model();
@@ -78,7 +99,8 @@ void Draw3DView(PanelState& s) {
     const bool inside = x >= 0 && y >= 0 && x < w && y < h;
     switch (e.kind) {
       case InputEvent::Kind::kMove:
-        if (s.scene->Interacting() || (inside && hovered)) s.scene->MouseMove(x, y);
+        if (s.moving_source) DragSource(s, x, y);
+        else if (s.scene->Interacting() || (inside && hovered)) s.scene->MouseMove(x, y);
         break;
       case InputEvent::Kind::kScroll:
         if (inside && hovered) s.scene->Scroll(e.scroll, x, y);
@@ -86,8 +108,25 @@ void Draw3DView(PanelState& s) {
       case InputEvent::Kind::kButton: {
         if (e.down) {
           if (!inside || !hovered) break;
+          if (e.button == 0 && m.click_mode == ClickMode::kMoveSource) {
+            // The left button moves the source instead of the camera.
+            s.moving_source = true;
+            s.turning_source = e.shift;
+            s.move_x = x;
+            s.move_y = y;
+            break;
+          }
           s.scene->MouseButton(SceneButton(m.mouse_style, e.button), true, x, y, e.ctrl, e.shift);
           if (e.button == 0) s.clicks.Press(x, y);
+          break;
+        }
+        if (e.button == 0 && s.moving_source) {
+          DragSource(s, x, y);
+          s.moving_source = false;
+          if (const auto t = c.MovedSource())
+            m.Info(Fmt("%s placed by hand at heading %.2f deg, (%.3f, %.3f, %.3f) m in %s's frame", m.source().c_str(),
+                       std::atan2((*t)(1, 0), (*t)(0, 0)) * 180 / M_PI, (*t)(0, 3), (*t)(1, 3), (*t)(2, 3),
+                       m.target().c_str()));
           break;
         }
         if (s.scene->Interacting())
@@ -229,6 +268,8 @@ void Draw3DView(PanelState& s) {
       : m.click_mode == ClickMode::kSeedPlane ? "click: grow a plane from the point (Esc: navigate)   "
       : m.click_mode == ClickMode::kPickPoints
           ? "click: a point of the target or the source for a pair (Esc: navigate)   "
+      : m.click_mode == ClickMode::kMoveSource
+          ? "left drag: move the source over the ground   shift+left drag: turn it (Esc: navigate)   "
           : "P: pick planes   G: grow a plane   ";
   const char* mouse_hint = m.mouse_style == MouseStyle::kCloudCompare
                                ? "left: rotate   right / middle: pan   wheel: zoom   double-click: pivot   Home: fit"
