@@ -416,6 +416,20 @@ std::vector<CommandSpec> MakeCommands() {
                  h.controller().AlignFromMovedSource();
                  return false;
                }});
+  t.push_back({"print-moved", "", 0, 0,
+               "print where the selected pair's source was placed by hand (`moved-source target_from_source=` and "
+               "16 numbers, row-major; `moved-source none` when it was not moved)",
+               true, none, [](ScriptHost& h, const ScriptCommand&) {
+                 const std::optional<Mat4> t = h.controller().MovedSource();
+                 std::string line = "moved-source";
+                 if (!t) line += " none";
+                 else {
+                   line += " target_from_source=";
+                   for (int k = 0; k < 16; ++k) line += Fmt("%s%.17g", k ? "," : "", (*t)(k / 4, k % 4));
+                 }
+                 std::cout << line << std::endl;
+                 return true;
+               }});
   t.push_back({"reset-moved", "", 0, 0, "draw the selected pair's source at its pose again", true, none,
                [](ScriptHost& h, const ScriptCommand&) {
                  h.controller().ResetMovedSource();

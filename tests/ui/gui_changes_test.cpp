@@ -1,7 +1,7 @@
 // The window's side of a changing site and of a refused pair, end to end under an X display: the site's
 // changes drawn as their own layer, listed and framed; the pair's explanation as `register --explain` prints
-// it; the alignment by hand from point pairs picked in the 3D view, giving what `stationreg align` gives
-// with the same points.
+// it; the alignment by hand from point pairs picked in the 3D view, or from the source placed by hand in the top
+// view, giving what `stationreg align` gives with the same points or transform.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -11,6 +11,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <optional>
 #include <sstream>
 
 #include "core/io/project_io.h"
@@ -363,4 +364,110 @@ TEST(GuiChanges, AlignmentByHandWithTwoPairsSaysItNeedsThree) {
   std::string out;
   EXPECT_EQ(RunStationreg("gui " + ChangingSite() + " --width 1024 --height 700 --script " + script, &out), 2) << out;
   EXPECT_NE(out.find("at least three point pairs (2 picked"), std::string::npos) << out;
+}
+
+namespace {
+
+// The 16 numbers after `key` in the run's output (commas or spaces between them).
+std::optional<stationreg::Mat4> MatrixAfter(const std::string& out, const std::string& key) {
+  const size_t at = out.rfind(key);
+  if (at == std::string::npos) return std::nullopt;
+  std::string rest = out.substr(at + key.size(), out.find('\n', at) - at - key.size());
+  for (char& c : rest)
+    if (c == ',') c = ' ';
+  std::istringstream in(rest);
+  stationreg::Mat4 m;
+  for (int k = 0; k < 16; ++k)
+    if (!(in >> m(k / 4, k % 4))) return std::nullopt;
+  return m;
+}
+
+}  // namespace
+
+// The other way out for a refused pair (Cyclone's visual alignment): the source dragged and turned in the top
+// view, placed by numbers near its true place, then the fine stage from there. The result equals `stationreg
+// align --transform` with the transform the window logs, and the site's true pose.
+TEST(GuiChanges, TheSourcePlacedByHandInTheTopViewAlignsAsStationregAlignTransform) {
+  REQUIRE_DISPLAY();
+  using stationreg::Mat4;
+  using stationreg::Vec3;
+  const std::string project = ChangingSite();
+  const stationreg::Project p = stationreg::LoadProject(project);
+  ASSERT_GE(p.stations.size(), 2u);
+  const auto& s1 = p.stations[0];
+  const auto& s2 = p.stations[1];
+  ASSERT_TRUE(s1.ground_truth_world_from_station && s2.ground_truth_world_from_station);
+  const Mat4 truth =
+      stationreg::InverseRigid(*s1.ground_truth_world_from_station) * *s2.ground_truth_world_from_station;
+  const Mat4 w1 = s1.world_from_station.value_or(Mat4::Identity());
+  const Mat4 w2 = s2.world_from_station.value_or(Mat4::Identity());
+  // Where the source belongs in the window's world: mostly a turn about the vertical (the simulated scanners stand
+  // within a few degrees of level, which the top view cannot show and the fine stage takes back) and a shift.
+  const Mat4 want = w1 * truth;
+  const Eigen::Matrix3d turn = want.topLeftCorner<3, 3>() * w2.topLeftCorner<3, 3>().transpose();
+  ASSERT_GT(turn(2, 2), std::cos(5 * M_PI / 180)) << "the stations' tilts differ by more than a top view can leave";
+  const double yaw = std::atan2(turn(1, 0), turn(0, 0)) * 180 / M_PI;
+  const Vec3 shift = want.topRightCorner<3, 1>() - w2.topRightCorner<3, 1>();
+  // The operator's placement: 2 deg and 15 cm off.
+  const double placed_yaw = yaw + 2.0;
+  const Vec3 placed = shift + Vec3(0.12, -0.09, 0.0);
+  std::ostringstream move;
+  move.precision(12);
+  move << "move-source " << placed.x() << " " << placed.y() << " " << placed.z() << " " << placed_yaw << "\n";
+
+  const std::string dir = ScratchDir("gui_moved");
+  const std::string script = WriteScript("moved.txt", "select-pair " + s1.id + " " + s2.id +
+                                                          "\ncamera top\nclick-mode move-source\n"
+                                                          "drag-source 640 400 760 340\nprint-moved\n"
+                                                          "drag-source 1100 150 1100 650 turn\nprint-moved\n"
+                                                          "reset-moved\nprint-moved\n" +
+                                                          move.str() + "align-moved\nwait\nexpect-link " + s1.id + " " +
+                                                          s2.id + " ok\nexport " + dir + "/gui.json\nquit\n");
+  std::string out;
+  ASSERT_EQ(RunStationreg("gui " + project + " --width 1280 --height 800 --script " + script, &out), 0) << out;
+
+  // The drags: a move over the ground keeps the heading and the height; a turn keeps the set-up point.
+  std::vector<Mat4> drawn;
+  std::istringstream lines(out);
+  for (std::string l; std::getline(lines, l);)
+    if (l.rfind("moved-source", 0) == 0) {
+      if (l == "moved-source none") drawn.push_back(Mat4::Zero());
+      else drawn.push_back(*MatrixAfter(l, "target_from_source="));
+    }
+  ASSERT_EQ(drawn.size(), 3u) << out;
+  const Mat4 t0 = stationreg::InverseRigid(w1) * w2, dragged = drawn[0], turned = drawn[1];
+  EXPECT_LT((dragged.topLeftCorner<3, 3>() - t0.topLeftCorner<3, 3>()).cwiseAbs().maxCoeff(), 1e-9);
+  const Vec3 moved_by = w1.topLeftCorner<3, 3>() * (dragged.topRightCorner<3, 1>() - t0.topRightCorner<3, 1>());
+  EXPECT_GT(moved_by.head<2>().norm(), 0.1) << "the drag moved the source over the ground";
+  EXPECT_NEAR(moved_by.z(), 0.0, 1e-9);
+  EXPECT_LT((turned.topRightCorner<3, 1>() - dragged.topRightCorner<3, 1>()).norm(), 1e-9);
+  const Eigen::Matrix3d swept = turned.topLeftCorner<3, 3>() * dragged.topLeftCorner<3, 3>().transpose();
+  EXPECT_GT(std::abs(std::atan2(swept(1, 0), swept(0, 0))), 0.1) << "the shift drag turned the source";
+  EXPECT_TRUE(drawn[2].isZero()) << "reset-moved draws it at its pose again";
+
+  // The command line from the transform the window logged: the same result, at the site's true pose.
+  const std::optional<Mat4> logged = MatrixAfter(out, "placed by hand: target_from_source ");
+  ASSERT_TRUE(logged) << out;
+  std::ostringstream numbers;
+  numbers.precision(17);
+  for (int k = 0; k < 16; ++k) numbers << (k ? " " : "") << (*logged)(k / 4, k % 4);
+  std::string cli;
+  ASSERT_EQ(RunStationreg("align " + project + " " + s1.id + " " + s2.id + " --transform \"" + numbers.str() +
+                              "\" --json " + dir + "/cli.json --quiet",
+                          &cli),
+            0)
+      << cli;
+  std::ifstream gf(dir + "/gui.json"), cf(dir + "/cli.json");
+  const nlohmann::json gui = nlohmann::json::parse(gf), cli_json = nlohmann::json::parse(cf);
+  const nlohmann::json& gp = gui.at("pairs")[0];
+  const nlohmann::json& cp = cli_json.at("pairs")[0];
+  EXPECT_EQ(gp.at("status"), "ok");
+  EXPECT_EQ(cp.at("status"), "ok");
+  EXPECT_EQ(gp.at("coarse_method"), "manual");
+  for (int k = 0; k < 16; ++k)
+    EXPECT_NEAR(gp.at("target_from_source")[k].get<double>(), cp.at("target_from_source")[k].get<double>(), 1e-9)
+        << "element " << k;
+  ASSERT_TRUE(cp.contains("evaluation")) << cp.dump();
+  EXPECT_LT(cp.at("evaluation").at("rotation_error_deg").get<double>(), 0.05);
+  EXPECT_LT(cp.at("evaluation").at("translation_error_m").get<double>(), 0.01);
 }

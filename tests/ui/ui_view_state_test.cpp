@@ -395,6 +395,7 @@ class NoWindowHost : public ScriptHost {
   void Screenshot(const std::string&) override {}
   bool StationPointToView(int, const Vec3&, double*, double*) override { return false; }
   void ClickView(double, double) override {}
+  void DragView(double, double, double, double, bool, int) override {}
   void ShowMatchesTab() override {}
   void Quit() override {}
   void Expectation(int, const std::string& m) override { failed.push_back(m); }
@@ -434,4 +435,53 @@ TEST(UiCommands, SetTakesEveryOptionOfTheTableByItsRegisterSetName) {
   // The panel's editors at hand are rows of the same table.
   for (const auto* list : {&CoarseOptionsAtHand(), &FineOptionsAtHand()})
     for (const std::string& n : *list) EXPECT_NE(FindOption(n), nullptr) << n;
+}
+
+// Placing the source by hand: a drag of its pixels becomes a move over the ground and a sweep about its set-up
+// point a turn, with the same sense whether the view looks from above or below.
+TEST(ViewState, GroundDragAndTurnFollowTheCursorFromAboveAndBelow) {
+  // From above: world x to the right, world y up the screen (pixels y down), 40 px a metre.
+  const Eigen::Vector2d at(300, 200), x1(340, 200), y1(300, 160);
+  const auto d = GroundDrag(at, x1, y1, 80, -20);
+  ASSERT_TRUE(d);
+  EXPECT_NEAR(d->x(), 2.0, 1e-12);
+  EXPECT_NEAR(d->y(), 0.5, 1e-12);
+  EXPECT_EQ(d->z(), 0);
+  // A quarter turn counter-clockwise on the screen, from the right of the point to above it.
+  EXPECT_NEAR(GroundTurnDeg(at, x1, y1, {400, 200}, {300, 100}), 90, 1e-9);
+  // From below, world y runs down the screen: the same cursor sweep is a clockwise turn on the ground.
+  const Eigen::Vector2d y1_below(300, 240);
+  EXPECT_NEAR(GroundTurnDeg(at, x1, y1_below, {400, 200}, {300, 100}), -90, 1e-9);
+  const auto below = GroundDrag(at, x1, y1_below, 0, 40);
+  ASSERT_TRUE(below);
+  EXPECT_NEAR(below->y(), 1.0, 1e-12);
+  // The ground seen edge-on (world x and y on one screen line) gives no move.
+  EXPECT_FALSE(GroundDrag(at, x1, Eigen::Vector2d(320, 200), 5, 5));
+
+  // The move turns about the station's own set-up point, then shifts it.
+  const Mat4 w = MakeRigid(Eigen::AngleAxisd(0.3, Vec3::UnitZ()).toRotationMatrix(), Vec3(5, -2, 1));
+  const Mat4 moved = MoveStation(w, Vec3(0.5, 0, -0.1), 90);
+  EXPECT_LT((moved.topRightCorner<3, 1>() - Vec3(5.5, -2, 0.9)).norm(), 1e-12);
+  const Mat4 expect_r = MakeRigid(Eigen::AngleAxisd(0.3 + M_PI / 2, Vec3::UnitZ()).toRotationMatrix(), Vec3::Zero());
+  EXPECT_LT((moved.topLeftCorner<3, 3>() - expect_r.topLeftCorner<3, 3>()).cwiseAbs().maxCoeff(), 1e-12);
+}
+
+// The moved source is drawn where the operator placed it, for its pair only.
+TEST(ViewState, TheMovedSourceIsDrawnWhereTheOperatorPlacedItForItsPairOnly) {
+  Project p;
+  for (const char* id : {"A", "B", "C"}) {
+    Station st;
+    st.id = id;
+    p.stations.push_back(st);
+  }
+  p.stations[0].world_from_station = MakeRigid(Mat3::Identity(), Vec3(10, 0, 0));
+  Model m;
+  m.SetProject(p);
+  m.SelectPair("A", "B");
+  const Mat4 t = MakeRigid(Eigen::AngleAxisd(0.2, Vec3::UnitZ()).toRotationMatrix(), Vec3(1, 2, 0));
+  m.moved_source = Model::MovedSource{"A", "B", t};
+  EXPECT_LT((DisplayPose(m, p, 1) - *p.stations[0].world_from_station * t).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_LT((DisplayPose(m, p, 0) - *p.stations[0].world_from_station).cwiseAbs().maxCoeff(), 1e-12);
+  m.SelectPair("A", "C");
+  EXPECT_LT((DisplayPose(m, p, 1) - Mat4::Identity()).cwiseAbs().maxCoeff(), 1e-12);
 }
