@@ -378,6 +378,44 @@ std::vector<CommandSpec> MakeCommands() {
                  h.controller().ClearHandPoints();
                  return true;
                }});
+  t.push_back({"photo-point", "target|source PHOTO U V", 4, 4,
+               "a click at pixel (U, V) of the pair's target or source photo PHOTO (0-based) in the Align by hand tab: "
+               "the point that photo sees there becomes one half of a point pair",
+               true,
+               [](const ScriptCommand& c) {
+                 OneOf(c, 0, {"target", "source"});
+                 Numbers(c, 1, 4, "PHOTO U V");
+               },
+               [](ScriptHost& h, const ScriptCommand& c) {
+                 Controller& ctl = h.controller();
+                 const int i = Station(ctl, c.args[0] == "target" ? ctl.model().target() : ctl.model().source(), true);
+                 ctl.PickOnPhoto(i, std::stoi(c.args[1]), std::stod(c.args[2]), std::stod(c.args[3]));
+                 return true;
+               }});
+  t.push_back({"print-photo-marks", "", 0, 0,
+               "print where the pair's photos see each picked point (one `photo-mark T1|S1|T?|S? photo=K u= v=` line "
+               "for each photo that sees it)",
+               true, none, [](ScriptHost& h, const ScriptCommand&) {
+                 const Controller& ctl = h.controller();
+                 const Model& m = ctl.model();
+                 const auto& hp = ctl.hand_points();
+                 if (!ctl.session() || hp.target != m.target() || hp.source != m.source()) return true;
+                 const Project& project = ctl.session()->project();
+                 auto print = [&](bool target, const Vec3& local, const std::string& name) {
+                   const int i = m.Find(target ? m.target() : m.source());
+                   for (int k = 0; k < int(project.stations[size_t(i)].images.size()); ++k)
+                     if (const auto px = ctl.PhotoPixel(i, k, local))
+                       std::cout << Fmt("photo-mark %s photo=%d u=%.2f v=%.2f\n", name.c_str(), k, px->x(), px->y());
+                 };
+                 for (size_t q = 0; q < hp.pairs.size(); ++q) {
+                   print(true, hp.pairs[q].first, Fmt("T%zu", q + 1));
+                   print(false, hp.pairs[q].second, Fmt("S%zu", q + 1));
+                 }
+                 if (hp.target_point) print(true, *hp.target_point, "T?");
+                 if (hp.source_point) print(false, *hp.source_point, "S?");
+                 std::cout << std::flush;
+                 return true;
+               }});
   t.push_back({"align-by-hand", "", 0, 0,
                "align the selected pair from its picked point pairs (three or more), then the fine stage and the "
                "acceptance tests, as `stationreg align --points`",

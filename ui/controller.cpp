@@ -1225,6 +1225,47 @@ void Controller::AddHandPoint(int station, size_t point) {
   MarkSync();
 }
 
+void Controller::PickOnPhoto(int station, int image, double u, double v) {
+  if (!session_ || station < 0 || station >= int(session_->project().stations.size()))
+    throw InputError("no such station");
+  const Station& st = session_->project().stations[size_t(station)];
+  const StationData& d = session_->Data(station);
+  if (image < 0 || image >= int(d.maps.image_maps.size()))
+    throw InputError(Fmt("station %s has no photo %d with a pixel -> point map (%zu mapped)", st.id.c_str(), image,
+                         d.maps.image_maps.size()));
+  const PixelPointMap& map = d.maps.image_maps[size_t(image)];
+  const int32_t point = map.PointAt(u, v, options_.texture.lookup_radius_px);
+  if (point < 0) {
+    model_.Log(LogEntry::Level::kWarning,
+               Fmt("photo %d of %s sees no point of the station at pixel (%.1f, %.1f)", image, st.id.c_str(), u, v));
+    return;
+  }
+  model_.Info(Fmt("photo %d of %s: pixel (%.1f, %.1f) sees point %d", image, st.id.c_str(), u, v, point));
+  AddHandPoint(station, size_t(point));
+}
+
+std::optional<Eigen::Vector2d> Controller::PhotoPixel(int station, int image, const Vec3& local) const {
+  if (!session_ || station < 0 || station >= int(session_->project().stations.size())) return std::nullopt;
+  const Station& st = session_->project().stations[size_t(station)];
+  const StationData& d = session_->Data(station);
+  if (image < 0 || image >= int(st.images.size()) || image >= int(d.maps.image_maps.size())) return std::nullopt;
+  const StationImage& im = st.images[size_t(image)];
+  const PixelPointMap& map = d.maps.image_maps[size_t(image)];
+  if (im.scan_grid) return std::nullopt;  // the scan's own panorama: its pixels are its points, not a projection
+  // The photo's pose is in the file's frame; the points are held minus the cloud's shift.
+  const Camera& cam = session_->project().Camera(im.camera);
+  const Vec3 c = (InverseRigid(im.station_from_camera) * (local + st.cloud.shift).homogeneous()).head<3>();
+  Eigen::Vector2d px;
+  double depth = 0;
+  if (!cam.Project(c, &px, &depth) || !cam.InImage(px)) return std::nullopt;
+  const int x = int(px.x() + 0.5), y = int(px.y() + 0.5);  // the map's pixel, as the colour mapping takes it
+  if (x < 0 || y < 0 || x >= map.width() || y >= map.height()) return std::nullopt;
+  const float nearest = map.depth()[size_t(y) * map.width() + x];
+  const TextureOptions& t = options_.texture;
+  if (std::isfinite(nearest) && depth > nearest + t.occlusion_abs_m + t.occlusion_rel * nearest) return std::nullopt;
+  return px;
+}
+
 void Controller::RemoveHandPair(int k) {
   if (k < 0 || k >= int(hand_.pairs.size())) throw InputError(Fmt("no point pair %d", k + 1));
   hand_.pairs.erase(hand_.pairs.begin() + k);

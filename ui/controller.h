@@ -160,6 +160,12 @@ class Controller {
   const std::optional<HandResult>& hand_result() const { return hand_result_; }
   // A point of the selected pair's target or source (its cloud's point index) as one half of a pair.
   void AddHandPoint(int station, size_t point);
+  // A point of the selected pair's target or source picked on one of its photos at pixel (u, v): the point the
+  // photo sees there (the colour mapping's pixel -> point map, occlusion included) becomes one half of a pair.
+  void PickOnPhoto(int station, int image, double u, double v);
+  // Where photo `image` of `station` sees the station's point `local` (its own frame): the pixel, or none when
+  // the point is outside the photo or behind a nearer surface (the colour mapping's occlusion tolerance).
+  std::optional<Eigen::Vector2d> PhotoPixel(int station, int image, const Vec3& local) const;
   void RemoveHandPair(int k);
   void ClearHandPoints();
   void AlignByHand();

@@ -8,6 +8,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -470,4 +471,60 @@ TEST(GuiChanges, TheSourcePlacedByHandInTheTopViewAlignsAsStationregAlignTransfo
   ASSERT_TRUE(cp.contains("evaluation")) << cp.dump();
   EXPECT_LT(cp.at("evaluation").at("rotation_error_deg").get<double>(), 0.05);
   EXPECT_LT(cp.at("evaluation").at("translation_error_m").get<double>(), 0.01);
+}
+
+std::string Xy(const Eigen::Vector2d& p) { return std::to_string(p.x()) + " " + std::to_string(p.y()); }
+
+// Picking on the photos, linked both ways: a click on a photo takes the point that photo sees at the pixel (the
+// colour mapping's map), and a point picked in 3D shows at its pixel on the photos that see it.
+TEST(GuiChanges, PointsPickedOnThePhotosAndIn3DShowOnBoth) {
+  REQUIRE_DISPLAY();
+  const std::string project = ChangingSite();
+  stationreg::Session session(stationreg::LoadProject(project));
+  const stationreg::PipelineOptions options;
+  session.PrepareStationFor(0, options, false, false);
+  session.PrepareStationFor(1, options, false, false);
+  const auto& s1 = session.project().stations[0];
+  const auto& s2 = session.project().stations[1];
+  ASSERT_FALSE(session.Data(0).maps.image_maps.empty());
+  // A point of the target that its photo 0 sees near pixel (200, 300), picked in 3D by its coordinates.
+  const int32_t seen = session.Data(0).maps.image_maps[0].PointAt(200, 300, 3);
+  ASSERT_GE(seen, 0);
+  const Eigen::Vector3d p = s1.cloud.positions[size_t(seen)].cast<double>();
+  // Pixels the photos see something at, for the clicks: the first from the image's centre downwards.
+  auto seen_pixel = [&](int station) {
+    const auto& map = session.Data(station).maps.image_maps.at(0);
+    for (int v = map.height() / 2; v < map.height(); v += 10)
+      if (map.PointAt(map.width() / 2, v, 1) >= 0) return Eigen::Vector2d(map.width() / 2, v);
+    return Eigen::Vector2d(-1, -1);
+  };
+  const Eigen::Vector2d ct = seen_pixel(0), cs = seen_pixel(1);
+  ASSERT_TRUE(ct.x() >= 0 && cs.x() >= 0);
+  const std::string script = WriteScript("photo_pick.txt", "select-pair " + s1.id + " " + s2.id +
+                                                               "\nclick-mode pick-points\n"
+                                                               "photo-point target 0 " +
+                                                               Xy(ct) + "\nphoto-point source 0 " + Xy(cs) +
+                                                               "\nprint-hand-pairs\n"
+                                                               "hand-point target " +
+                                                               Xyz(p) + "\nprint-photo-marks\nquit\n");
+  std::string out;
+  ASSERT_EQ(RunStationreg("gui " + project + " --width 1280 --height 800 --script " + script, &out), 0) << out;
+  ASSERT_EQ(Lines(out, "hand-pair ").size(), 1u) << out;
+  std::map<std::string, Eigen::Vector2d> marks;  // photo 0's pixel of each point
+  for (const std::string& l : Lines(out, "photo-mark ")) {
+    std::istringstream in(l);
+    std::string word, name;
+    in >> word >> name;
+    if (Field(l, "photo") != "0") continue;
+    marks[name] = Eigen::Vector2d(std::stod(Field(l, "u")), std::stod(Field(l, "v")));
+  }
+  // The photos' picks show where they were clicked (within the map's lookup radius), the 3D pick at its pixel.
+  ASSERT_TRUE(marks.count("T1") && marks.count("S1") && marks.count("T?")) << out;
+  EXPECT_LT((marks["T1"] - ct).norm(), options.texture.lookup_radius_px + 1) << out;
+  EXPECT_LT((marks["S1"] - cs).norm(), options.texture.lookup_radius_px + 1) << out;
+  EXPECT_LT((marks["T?"] - Eigen::Vector2d(200, 300)).norm(), options.texture.lookup_radius_px + 1) << out;
+  // A pixel that sees nothing of the station picks nothing and says so.
+  const std::string sky = WriteScript("photo_sky.txt", "select-pair " + s1.id + " " + s2.id +
+                                                           "\nphoto-point target 0 320 1\nexpect-hand-pairs 0\nquit\n");
+  EXPECT_EQ(RunStationreg("gui " + project + " --width 1280 --height 800 --script " + sky, &out), 0) << out;
 }

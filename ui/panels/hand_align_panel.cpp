@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "core/pipeline/pipeline.h"
 #include "ui/panels/panels.h"
 #include "ui/view_state.h"
 
@@ -65,6 +66,85 @@ void DrawMoveSource(PanelState& s) {
     ImGui::SameLine();
     ImGui::Text("heading %.2f deg, (%.3f, %.3f, %.3f) m in %s's frame", std::atan2((*t)(1, 0), (*t)(0, 0)) * 180 / M_PI,
                 (*t)(0, 3), (*t)(1, 3), (*t)(2, 3), m.target().c_str());
+  }
+}
+
+// The pair's photos side by side for picking: a click on either takes the point that photo sees at the pixel
+// (the colour mapping's map, occlusion included); every picked point, from the 3D view or a photo, is marked on
+// the photos that see it.
+void DrawHandPhotos(PanelState& s) {
+  Controller& c = *s.controller;
+  Model& m = c.model();
+  const Session* session = c.session();
+  const int ti = m.Find(m.target()), si = m.Find(m.source());
+  if (!session || ti < 0 || si < 0) return;
+  const Project& project = session->project();
+  const int tn = int(project.stations[size_t(ti)].images.size()), sn = int(project.stations[size_t(si)].images.size());
+  if (tn == 0 && sn == 0) return;
+  if (!ImGui::CollapsingHeader("Pick on the photos", ImGuiTreeNodeFlags_DefaultOpen)) return;
+  s.hand_photo_target = std::clamp(s.hand_photo_target, 0, std::max(0, tn - 1));
+  s.hand_photo_source = std::clamp(s.hand_photo_source, 0, std::max(0, sn - 1));
+  ImGui::SetNextItemWidth(110 * s.scale);
+  ImGui::SliderInt("target photo", &s.hand_photo_target, 0, std::max(0, tn - 1));
+  ImGui::SameLine();
+  ImGui::SetNextItemWidth(110 * s.scale);
+  ImGui::SliderInt("source photo", &s.hand_photo_source, 0, std::max(0, sn - 1));
+  ImGui::SameLine();
+  HelpMarker(
+      "Click a spot on either photo: the point that photo sees there is picked, as a click in the 3D view "
+      "picks it. Picked points show on the photos that see them (T1, S1, ...), and in the 3D view.");
+  const Controller::HandPoints& hp = c.hand_points();
+  const bool this_pair = hp.target == m.target() && hp.source == m.source();
+  const ImVec2 avail = ImGui::GetContentRegionAvail();
+  const float height = std::max(120 * s.scale, avail.y * 0.55f), gap = 8 * s.scale;
+  const float half = (avail.x - gap) / 2;
+  for (int side = 0; side < 2; ++side) {
+    const int st = side == 0 ? ti : si, n = side == 0 ? tn : sn;
+    const int k = side == 0 ? s.hand_photo_target : s.hand_photo_source;
+    if (side == 1) ImGui::SameLine(0, gap);
+    ImGui::BeginGroup();
+    if (n == 0) {
+      ImGui::TextDisabled("%s has no photos", project.stations[size_t(st)].id.c_str());
+      ImGui::EndGroup();
+      continue;
+    }
+    const GlImage img = s.image(st, k);
+    const float w = float(std::max(img.w, 1)), h = float(std::max(img.h, 1));
+    const float scale = std::min(half / w, height / h);
+    const ImVec2 p0 = ImGui::GetCursorScreenPos();
+    ImGui::PushID(side);
+    ImGui::InvisibleButton("photo", ImVec2(w * scale, h * scale));
+    const bool clicked = ImGui::IsItemClicked(0);
+    ImGui::PopID();
+    ImDrawList* dl = ImGui::GetWindowDrawList();
+    if (img.id)
+      dl->AddImage(reinterpret_cast<ImTextureID>(intptr_t(img.id)), p0, ImVec2(p0.x + w * scale, p0.y + h * scale));
+    dl->AddText(
+        ImVec2(p0.x + 4, p0.y + 4), IM_COL32(255, 255, 255, 230),
+        Fmt("%s %s photo %d", side == 0 ? "target" : "source", project.stations[size_t(st)].id.c_str(), k).c_str());
+    auto mark = [&](const Vec3& local, const std::string& text, ImU32 colour) {
+      const auto px = c.PhotoPixel(st, k, local);
+      if (!px) return;
+      const ImVec2 at(p0.x + float(px->x() + 0.5) * scale, p0.y + float(px->y() + 0.5) * scale);
+      dl->AddCircle(at, 6 * s.scale, colour, 0, 2 * s.scale);
+      dl->AddText(ImVec2(at.x + 7 * s.scale, at.y - 7 * s.scale), colour, text.c_str());
+    };
+    if (this_pair) {
+      for (int q = 0; q < int(hp.pairs.size()); ++q)
+        mark(side == 0 ? hp.pairs[q].first : hp.pairs[q].second, Fmt("%s%d", side == 0 ? "T" : "S", q + 1),
+             side == 0 ? IM_COL32(255, 255, 255, 255) : IM_COL32(120, 220, 255, 255));
+      const auto& pending = side == 0 ? hp.target_point : hp.source_point;
+      if (pending) mark(*pending, side == 0 ? "T?" : "S?", IM_COL32(255, 220, 80, 255));
+    }
+    if (clicked && !c.busy()) {
+      const ImVec2 mp = ImGui::GetIO().MousePos;
+      try {
+        c.PickOnPhoto(st, k, (mp.x - p0.x) / scale - 0.5, (mp.y - p0.y) / scale - 0.5);
+      } catch (const std::exception& e) {
+        m.Error(e.what());
+      }
+    }
+    ImGui::EndGroup();
   }
 }
 
@@ -132,6 +212,7 @@ void DrawHandAlignTab(PanelState& s) {
     }
   }
   DrawMoveSource(s);
+  DrawHandPhotos(s);
   if (!this_pair || hp.pairs.empty()) return;
   if (ImGui::BeginTable("hand", 6, ImGuiTableFlags_RowBg | ImGuiTableFlags_ScrollY | ImGuiTableFlags_BordersInnerH,
                         ImVec2(0, std::max(60.0f, ImGui::GetContentRegionAvail().y)))) {

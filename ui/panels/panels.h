@@ -54,7 +54,8 @@ struct PanelState {
   bool moving_source = false;
   bool turning_source = false;  // shift held at the press: the drag turns the source
   double move_x = 0, move_y = 0;
-  float move_step_m = 0.1f, move_step_deg = 1.0f;  // the Align by hand tab's steps
+  float move_step_m = 0.1f, move_step_deg = 1.0f;    // the Align by hand tab's steps
+  int hand_photo_target = 0, hand_photo_source = 0;  // the photos the Align by hand tab shows for picking
   double last_frame_ms = 0;
   std::vector<InputEvent> input;  // this frame's mouse events
   ClickTracker clicks;            // left clicks and double clicks in the 3D view
