@@ -61,6 +61,31 @@ std::vector<std::string> Lines(const std::string& text, const std::string& prefi
   return out;
 }
 
+// `stationreg align` on the pair with `how` (`--points FILE` or `--transform "16 numbers"`) beside the window's
+// result of the same alignment (dir/gui.json): both ok, both from the operator's coarse estimate, the same
+// transform to 1e-9. Returns the command line's pair.
+nlohmann::json ExpectWindowEqualsAlign(const std::string& project, const std::string& target, const std::string& source,
+                                       const std::string& how, const std::string& dir) {
+  std::string cli;
+  EXPECT_EQ(
+      RunStationreg(
+          "align " + project + " " + target + " " + source + " " + how + " --json " + dir + "/cli.json --quiet", &cli),
+      0)
+      << cli;
+  std::ifstream gf(dir + "/gui.json"), cf(dir + "/cli.json");
+  const nlohmann::json gui = nlohmann::json::parse(gf), cli_json = nlohmann::json::parse(cf);
+  const nlohmann::json& gp = gui.at("pairs")[0];
+  const nlohmann::json& cp = cli_json.at("pairs")[0];
+  EXPECT_EQ(gp.at("status"), "ok");
+  EXPECT_EQ(cp.at("status"), "ok");
+  EXPECT_EQ(gp.at("coarse_method"), "manual");
+  EXPECT_EQ(cp.at("coarse_method"), "manual");
+  for (int k = 0; k < 16; ++k)
+    EXPECT_NEAR(gp.at("target_from_source")[k].get<double>(), cp.at("target_from_source")[k].get<double>(), 1e-9)
+        << "element " << k;
+  return cp;
+}
+
 // The value of `key=` in a `key=value key=value` line.
 std::string Field(const std::string& line, const std::string& key) {
   const size_t at = line.find(" " + key + "=");
@@ -307,26 +332,9 @@ TEST(GuiChanges, AlignmentByHandFromPointsPickedInTheViewEqualsStationregAlign) 
   ASSERT_EQ(rows.size(), size_t(pairs)) << out;
 
   // The command line from the window's points: the same result.
-  std::string cli;
-  ASSERT_EQ(RunStationreg("align " + project + " " + s1.id + " " + s2.id + " --points " + points + " --json " + dir +
-                              "/cli.json --quiet",
-                          &cli),
-            0)
-      << cli;
-  std::ifstream gf(dir + "/gui.json"), cf(dir + "/cli.json");
-  const nlohmann::json gui = nlohmann::json::parse(gf), cli_json = nlohmann::json::parse(cf);
-  const nlohmann::json& gp = gui.at("pairs")[0];
-  const nlohmann::json& cp = cli_json.at("pairs")[0];
-  EXPECT_EQ(gp.at("status"), "ok");
-  EXPECT_EQ(cp.at("status"), "ok");
-  EXPECT_EQ(gp.at("coarse_method"), "manual");
-  EXPECT_EQ(cp.at("coarse_method"), "manual");
+  const nlohmann::json cp = ExpectWindowEqualsAlign(project, s1.id, s2.id, "--points " + points, dir);
   stationreg::Mat4 T;
-  for (int k = 0; k < 16; ++k) {
-    const double a = gp.at("target_from_source")[k], b = cp.at("target_from_source")[k];
-    EXPECT_NEAR(a, b, 1e-9) << "element " << k;
-    T(k / 4, k % 4) = b;
-  }
+  for (int k = 0; k < 16; ++k) T(k / 4, k % 4) = cp.at("target_from_source")[k].get<double>();
   // The residuals the window shows are those of the result, pair by pair (the saved points in full precision).
   std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> saved;
   std::ifstream pf(points);
@@ -452,22 +460,8 @@ TEST(GuiChanges, TheSourcePlacedByHandInTheTopViewAlignsAsStationregAlignTransfo
   std::ostringstream numbers;
   numbers.precision(17);
   for (int k = 0; k < 16; ++k) numbers << (k ? " " : "") << (*logged)(k / 4, k % 4);
-  std::string cli;
-  ASSERT_EQ(RunStationreg("align " + project + " " + s1.id + " " + s2.id + " --transform \"" + numbers.str() +
-                              "\" --json " + dir + "/cli.json --quiet",
-                          &cli),
-            0)
-      << cli;
-  std::ifstream gf(dir + "/gui.json"), cf(dir + "/cli.json");
-  const nlohmann::json gui = nlohmann::json::parse(gf), cli_json = nlohmann::json::parse(cf);
-  const nlohmann::json& gp = gui.at("pairs")[0];
-  const nlohmann::json& cp = cli_json.at("pairs")[0];
-  EXPECT_EQ(gp.at("status"), "ok");
-  EXPECT_EQ(cp.at("status"), "ok");
-  EXPECT_EQ(gp.at("coarse_method"), "manual");
-  for (int k = 0; k < 16; ++k)
-    EXPECT_NEAR(gp.at("target_from_source")[k].get<double>(), cp.at("target_from_source")[k].get<double>(), 1e-9)
-        << "element " << k;
+  const nlohmann::json cp =
+      ExpectWindowEqualsAlign(project, s1.id, s2.id, "--transform \"" + numbers.str() + "\"", dir);
   ASSERT_TRUE(cp.contains("evaluation")) << cp.dump();
   EXPECT_LT(cp.at("evaluation").at("rotation_error_deg").get<double>(), 0.05);
   EXPECT_LT(cp.at("evaluation").at("translation_error_m").get<double>(), 0.01);
