@@ -703,15 +703,19 @@ void Controller::Register(Stage stage) {
            });
 }
 
-void Controller::RegisterAll() {
+std::optional<PipelineOptions> Controller::WholeProjectOptions(const std::string& what) {
   if (!session_) {
     ReportError("no project is open", "open a project first");
-    return;
+    return std::nullopt;
+  }
+  if (job_.running()) {
+    ReportError("cannot " + what + " while '" + job_.name + "' runs", "wait for it or press Cancel");
+    return std::nullopt;
   }
   for (const auto& v : model_.stations())
     if (!v.loaded) {
-      ReportError("station " + v.id + " is not loaded", "fix its files or remove it, then register all");
-      return;
+      ReportError("station " + v.id + " is not loaded", "fix its files or remove it, then " + what);
+      return std::nullopt;
     }
   PipelineOptions options = options_;
   options.stage = Stage::kAll;
@@ -719,8 +723,15 @@ void Controller::RegisterAll() {
     options.Check();
   } catch (const std::exception& e) {
     ReportError(std::string("invalid option: ") + e.what(), "correct it in the Registration panel");
-    return;
+    return std::nullopt;
   }
+  return options;
+}
+
+void Controller::RegisterAll() {
+  const std::optional<PipelineOptions> checked = WholeProjectOptions("register all");
+  if (!checked) return;
+  const PipelineOptions options = *checked;
   model_.pose_view = PoseView::kCurrent;
   {
     std::lock_guard<std::mutex> lock(pair_progress_mutex_);
@@ -770,27 +781,9 @@ JobControl::Callback Controller::PairProgressCallback() {
 }
 
 void Controller::FindPairs() {
-  if (!session_) {
-    ReportError("no project is open", "open a project first");
-    return;
-  }
-  if (job_.running()) {
-    ReportError("cannot find pairs while '" + job_.name + "' runs", "wait for it or press Cancel");
-    return;
-  }
-  for (const auto& v : model_.stations())
-    if (!v.loaded) {
-      ReportError("station " + v.id + " is not loaded", "fix its files or remove it, then find pairs");
-      return;
-    }
-  PipelineOptions options = options_;
-  options.stage = Stage::kAll;
-  try {
-    options.Check();
-  } catch (const std::exception& e) {
-    ReportError(std::string("invalid option: ") + e.what(), "correct it in the Registration panel");
-    return;
-  }
+  const std::optional<PipelineOptions> checked = WholeProjectOptions("find pairs");
+  if (!checked) return;
+  const PipelineOptions options = *checked;
   Project& project = session_->project();
   // The candidates from the starting poses see the poses of the project file, as `stationreg register
   // --pairs auto` does, not the ones derived in this session.

@@ -257,6 +257,9 @@ class Controller {
   // Poses and statuses from the links in effect; called after every change of the history.
   void Rederive();
   void DoExport(const std::string& path, bool include_stale, bool e57_merged);
+  // The options for a run over the whole project (stage all), or none after saying why it cannot start: no
+  // project, a job running, a station not loaded, an invalid option.
+  std::optional<PipelineOptions> WholeProjectOptions(const std::string& what);
   bool HandPairReady();  // a project, a pair of two loaded stations; else reports what is missing
   void StartHandAlignment(const ManualCoarse& manual, const PipelineOptions& options, std::shared_ptr<HandResult> hr);
   void Ask(Question q);

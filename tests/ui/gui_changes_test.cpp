@@ -19,39 +19,15 @@
 #include "core/pipeline/pipeline.h"
 #include "core/registration/planes.h"
 #include "tests/test_support.h"
+#include "tests/ui/gui_support.h"
 
 namespace fs = std::filesystem;
 using stationreg::test::RunStationreg;
 using stationreg::test::ScratchDir;
+using stationreg::test::SmallSimulatedSite;
+using stationreg::test::WriteScript;
 
 namespace {
-
-#define REQUIRE_DISPLAY()                                  \
-  if (!std::getenv("DISPLAY") || !*std::getenv("DISPLAY")) \
-  GTEST_SKIP() << "no X display (DISPLAY unset): run the ui tests under xvfb-run -a ctest"
-
-// A small simulated site (its stations see a vehicle and a container moved, people, materials added), made
-// once per test process.
-const std::string& ChangingSite() {
-  static std::string project;
-  if (project.empty()) {
-    const std::string dir = ScratchDir("gui_changes_site");
-    std::string out;
-    const int rc = RunStationreg("simulate --out " + dir +
-                                     " --stations 2 --seed 3 --points-per-station 150000 "
-                                     "--photos 3 --width 640 --height 480 --quiet",
-                                 &out);
-    if (rc != 0) ADD_FAILURE() << "simulate failed: " << out;
-    project = dir + "/site.stationreg.json";
-  }
-  return project;
-}
-
-std::string WriteScript(const std::string& name, const std::string& text) {
-  const std::string path = ScratchDir("gui_changes_scripts") + "/" + name;
-  std::ofstream(path) << text;
-  return path;
-}
 
 std::vector<std::string> Lines(const std::string& text, const std::string& prefix) {
   std::vector<std::string> out;
@@ -162,7 +138,7 @@ const stationreg::Plane* LargestUpPlane(const std::vector<stationreg::Plane>& pl
 
 TEST(GuiChanges, TheSitesChangesAreALayerListedFramedAndReportedAsRegisterFindsThem) {
   REQUIRE_DISPLAY();
-  const std::string project = ChangingSite();
+  const std::string project = SmallSimulatedSite();
   const std::string dir = ScratchDir("gui_changes_layer");
   // What the command line finds for the pair.
   std::string cli;
@@ -271,7 +247,7 @@ TEST(GuiChanges, TheSitesChangesAreALayerListedFramedAndReportedAsRegisterFindsT
 
 TEST(GuiChanges, AlignmentByHandFromPointsPickedInTheViewEqualsStationregAlign) {
   REQUIRE_DISPLAY();
-  const std::string project = ChangingSite();
+  const std::string project = SmallSimulatedSite();
   // Corresponding ground points of the two stations, from the simulation's ground truth: open to the sky
   // (the top view shows them), about 4 m from the first scanner in four directions.
   stationreg::Session session(stationreg::LoadProject(project));
@@ -371,7 +347,8 @@ TEST(GuiChanges, AlignmentByHandWithTwoPairsSaysItNeedsThree) {
                                          "align-by-hand\n"
                                          "quit\n");
   std::string out;
-  EXPECT_EQ(RunStationreg("gui " + ChangingSite() + " --width 1024 --height 700 --script " + script, &out), 2) << out;
+  EXPECT_EQ(RunStationreg("gui " + SmallSimulatedSite() + " --width 1024 --height 700 --script " + script, &out), 2)
+      << out;
   EXPECT_NE(out.find("at least three point pairs (2 picked"), std::string::npos) << out;
 }
 
@@ -400,7 +377,7 @@ TEST(GuiChanges, TheSourcePlacedByHandInTheTopViewAlignsAsStationregAlignTransfo
   REQUIRE_DISPLAY();
   using stationreg::Mat4;
   using stationreg::Vec3;
-  const std::string project = ChangingSite();
+  const std::string project = SmallSimulatedSite();
   const stationreg::Project p = stationreg::LoadProject(project);
   ASSERT_GE(p.stations.size(), 2u);
   const auto& s1 = p.stations[0];
@@ -473,7 +450,7 @@ std::string Xy(const Eigen::Vector2d& p) { return std::to_string(p.x()) + " " + 
 // colour mapping's map), and a point picked in 3D shows at its pixel on the photos that see it.
 TEST(GuiChanges, PointsPickedOnThePhotosAndIn3DShowOnBoth) {
   REQUIRE_DISPLAY();
-  const std::string project = ChangingSite();
+  const std::string project = SmallSimulatedSite();
   stationreg::Session session(stationreg::LoadProject(project));
   const stationreg::PipelineOptions options;
   session.PrepareStationFor(0, options, false, false);

@@ -24,40 +24,17 @@
 #include "core/pipeline/pipeline.h"
 #include "core/registration/planes.h"
 #include "tests/test_support.h"
+#include "tests/ui/gui_support.h"
 
 namespace fs = std::filesystem;
 using stationreg::test::RunStationreg;
 using stationreg::test::ScratchDir;
+using stationreg::test::SmallSimulatedSite;
+using stationreg::test::WriteScript;
 
 namespace {
 
 const std::string kBaselines = std::string(STATIONREG_TEST_DATA) + "/../baselines";
-
-#define REQUIRE_DISPLAY()                                  \
-  if (!std::getenv("DISPLAY") || !*std::getenv("DISPLAY")) \
-  GTEST_SKIP() << "no X display (DISPLAY unset): run the ui tests under xvfb-run -a ctest"
-
-// A small simulated site, made once per test process.
-const std::string& SmallSite() {
-  static std::string project;
-  if (project.empty()) {
-    const std::string dir = ScratchDir("gui_site");
-    std::string out;
-    const int rc = RunStationreg("simulate --out " + dir +
-                                     " --stations 2 --seed 3 --points-per-station 150000 "
-                                     "--photos 3 --width 640 --height 480 --quiet",
-                                 &out);
-    if (rc != 0) ADD_FAILURE() << "simulate failed: " << out;
-    project = dir + "/site.stationreg.json";
-  }
-  return project;
-}
-
-std::string WriteScript(const std::string& name, const std::string& text) {
-  const std::string path = ScratchDir("gui_scripts") + "/" + name;
-  std::ofstream(path) << text;
-  return path;
-}
 
 // Root-mean-square difference over all pixels and channels (0-255), or -1 when sizes differ.
 double RmsDifference(const cv::Mat& a, const cv::Mat& b) {
@@ -104,7 +81,7 @@ cv::Scalar MeanOf(const cv::Mat& img, cv::Rect r) { return cv::mean(img(r & cv::
 
 TEST(GuiScript, RegistersTheSiteAndMatchesTheBaselineScreenshot) {
   REQUIRE_DISPLAY();
-  const std::string project = SmallSite();
+  const std::string project = SmallSimulatedSite();
   const std::string dir = ScratchDir("gui_run");
   const std::string shot = dir + "/registered.png";
   const std::string script = WriteScript("register.txt",
@@ -221,7 +198,7 @@ TEST(GuiScript, FailedExpectationEndsWithExitThreeNamingTheStatus) {
   REQUIRE_DISPLAY();
   const std::string script = WriteScript("expect.txt", "expect-status S2 fine\nquit\n");
   std::string out;
-  const int rc = RunStationreg("gui " + SmallSite() + " --width 1024 --height 700 --script " + script, &out);
+  const int rc = RunStationreg("gui " + SmallSimulatedSite() + " --width 1024 --height 700 --script " + script, &out);
   EXPECT_EQ(rc, 3) << out;
   EXPECT_NE(out.find("is 'not registered'"), std::string::npos) << out;
 }
@@ -298,7 +275,7 @@ std::string Xyz(const Eigen::Vector3d& p) {
 TEST(GuiScript, PicksPlanesInTheViewPairsThemByHandAndGrowsAPlaneFromAPoint) {
   REQUIRE_DISPLAY();
   using stationreg::Plane;
-  const std::string project = SmallSite();
+  const std::string project = SmallSimulatedSite();
   // What the window will compute for the two stations (the same Session code, default options).
   stationreg::Session session(stationreg::LoadProject(project));
   const stationreg::PipelineOptions options;
@@ -397,7 +374,7 @@ TEST(GuiScript, ClickInNavigateModeIsAScriptError) {
   REQUIRE_DISPLAY();
   const std::string script = WriteScript("navclick.txt", "camera top\nclick 300 200\nquit\n");
   std::string out;
-  const int rc = RunStationreg("gui " + SmallSite() + " --width 1024 --height 700 --script " + script, &out);
+  const int rc = RunStationreg("gui " + SmallSimulatedSite() + " --width 1024 --height 700 --script " + script, &out);
   EXPECT_EQ(rc, 2) << out;
   EXPECT_NE(out.find("navigate mode"), std::string::npos) << out;
 }
@@ -441,7 +418,7 @@ TEST(GuiScript, DroppedCloudFilesBecomeStationsAndABrokenOneIsNamed) {
                                              "/grown.stationreg.json\n"
                                              "quit\n");
   std::string out;
-  const int rc = RunStationreg("gui " + SmallSite() + " --width 1024 --height 700 --script " + script, &out);
+  const int rc = RunStationreg("gui " + SmallSimulatedSite() + " --width 1024 --height 700 --script " + script, &out);
   ASSERT_EQ(rc, 0) << out;
   const stationreg::Project saved = stationreg::LoadProject(dir + "/grown.stationreg.json");
   ASSERT_EQ(saved.stations.size(), 5u);
@@ -457,7 +434,7 @@ TEST(GuiScript, CoarseFromTheCloudsGeometryAlone) {
                                          "expect-status S2 fine\npose coarse\nexport " +
                                              dir + "/result.json\nquit\n");
   std::string out;
-  const int rc = RunStationreg("gui " + SmallSite() + " --width 1024 --height 700 --script " + script, &out);
+  const int rc = RunStationreg("gui " + SmallSimulatedSite() + " --width 1024 --height 700 --script " + script, &out);
   ASSERT_EQ(rc, 0) << out;
   std::ifstream rf(dir + "/result.json");
   ASSERT_TRUE(rf.good());
@@ -1006,7 +983,7 @@ TEST(GuiScript, QuitDuringAnExportOrARegistrationLeavesTheEarlierOutputsAndNoTem
                                                "\n"
                                                "quit\n");
     std::string out;
-    const int rc = RunStationreg("gui " + SmallSite() + " --width 1024 --height 700 --script " + script, &out);
+    const int rc = RunStationreg("gui " + SmallSimulatedSite() + " --width 1024 --height 700 --script " + script, &out);
     EXPECT_EQ(rc, 0) << out;
     EXPECT_NE(out.find("export " + out_path + " started"), std::string::npos) << out;
     EXPECT_EQ(FileText(out_path), earlier) << name << ": the quit export replaced the earlier file\n" << out;
@@ -1017,7 +994,8 @@ TEST(GuiScript, QuitDuringAnExportOrARegistrationLeavesTheEarlierOutputsAndNoTem
   {
     const std::string script = WriteScript("quit_save.txt", "save " + saved + "\nquit\n");
     std::string out;
-    ASSERT_EQ(RunStationreg("gui " + SmallSite() + " --width 1024 --height 700 --script " + script, &out), 0) << out;
+    ASSERT_EQ(RunStationreg("gui " + SmallSimulatedSite() + " --width 1024 --height 700 --script " + script, &out), 0)
+        << out;
   }
   const std::vector<std::string> saved_files = FolderNames(dir);
   std::map<std::string, std::string> texts;
@@ -1044,7 +1022,8 @@ TEST(GuiScript, ExportsTheRegisteredJobAndOneMergedScanAsE57) {
       WriteScript("e57_export.txt", "register-all\nwait\nexport " + dir + "/result.json\nexport " + dir +
                                         "/job.e57\nwait\nexport " + dir + "/merged.e57 merged\nwait\nquit\n");
   std::string out;
-  ASSERT_EQ(RunStationreg("gui " + SmallSite() + " --width 1024 --height 700 --script " + script, &out), 0) << out;
+  ASSERT_EQ(RunStationreg("gui " + SmallSimulatedSite() + " --width 1024 --height 700 --script " + script, &out), 0)
+      << out;
   using namespace stationreg;
   const ProjectResult result = ReadResultJson(dir + "/result.json");
   const E57Summary job = InspectE57(dir + "/job.e57");
@@ -1064,7 +1043,7 @@ TEST(GuiScript, ExportsTheRegisteredJobAndOneMergedScanAsE57) {
   EXPECT_TRUE(merged.images.empty());
   // Any other second word is refused when the script is read, before the window does anything.
   const std::string bad = WriteScript("e57_bad.txt", "export " + dir + "/x.e57 twice\nquit\n");
-  EXPECT_NE(RunStationreg("gui " + SmallSite() + " --width 1024 --height 700 --script " + bad, &out), 0);
+  EXPECT_NE(RunStationreg("gui " + SmallSimulatedSite() + " --width 1024 --height 700 --script " + bad, &out), 0);
   EXPECT_NE(out.find("expects merged, got 'twice'"), std::string::npos) << out;
   EXPECT_FALSE(fs::exists(dir + "/x.e57"));
 }
@@ -1146,8 +1125,8 @@ TEST(GuiScript, FontAndLayoutAt1280x720And2560x1440MatchTheBaselines) {
                                                "\n"
                                                "quit\n");
     std::string out;
-    const std::string args = "gui " + SmallSite() + " --width " + std::to_string(w) + " --height " + std::to_string(h) +
-                             " --script " + script;
+    const std::string args = "gui " + SmallSimulatedSite() + " --width " + std::to_string(w) + " --height " +
+                             std::to_string(h) + " --script " + script;
     const int rc = scale == 1 ? RunStationreg(args, &out) : RunOnDisplay(hidpi.display, args, &out);
     ASSERT_EQ(rc, 0) << out;
     EXPECT_NE(out.find("DejaVuSans.ttf at " + std::to_string(15 * scale) + " px (scale " + std::to_string(scale) +
@@ -1162,9 +1141,10 @@ TEST(GuiScript, FontAndLayoutAt1280x720And2560x1440MatchTheBaselines) {
   // --ui-scale still overrides the display's scale.
   const std::string script = WriteScript("override.txt", "quit\n");
   std::string out;
-  ASSERT_EQ(RunOnDisplay(hidpi.display,
-                         "gui " + SmallSite() + " --width 1280 --height 720 --ui-scale 1 --script " + script, &out),
-            0)
+  ASSERT_EQ(
+      RunOnDisplay(hidpi.display,
+                   "gui " + SmallSimulatedSite() + " --width 1280 --height 720 --ui-scale 1 --script " + script, &out),
+      0)
       << out;
   EXPECT_NE(out.find("DejaVuSans.ttf at 15 px (scale 1.00 from the --ui-scale"), std::string::npos) << out;
 }
@@ -1174,7 +1154,7 @@ TEST(GuiScript, FineBeforeCoarseSaysThereIsNoCoarseAlignmentYet) {
   REQUIRE_DISPLAY();
   const std::string script = WriteScript("fine_first.txt", "select-pair S1 S2\nrun fine\nquit\n");
   std::string out;
-  const int rc = RunStationreg("gui " + SmallSite() + " --width 1024 --height 700 --script " + script, &out);
+  const int rc = RunStationreg("gui " + SmallSimulatedSite() + " --width 1024 --height 700 --script " + script, &out);
   EXPECT_EQ(rc, 2) << out;
   EXPECT_NE(out.find("no coarse alignment yet for S2 -> S1"), std::string::npos) << out;
 }
