@@ -24,20 +24,21 @@ int Run(const std::vector<std::string>& a) {
   const std::string id = args.positional()[1];
   const int index = session.project().FindStation(id);
   if (index < 0) throw InputError(session.project().path + ": no station '" + id + "'");
-  PrepareForProject(session, index, o);
+  const bool summary = PrepareStationJob(session, index, o);
   StationCache& cache = *session.cache();
   if (cache.stats().written == 0 && cache.stats().hits == 0)
     throw InputError(cache.dir() + ": the preparation of station " + id + " could not be written to the cache");
   if (!args.Flag("quiet")) {
     std::cout << "station " << id << ": " << cache.stats().hits << " parts from " << cache.dir() << ", "
-              << cache.stats().written << " written\n";
+              << cache.stats().written << " written" << (summary ? " (with its summary for the pair search)" : "")
+              << "\n";
   }
   return kExitOk;
 }
 
 CommandRegistrar reg({"prepare", Usage(),
-                      "prepare one station (load, colour, SURF features, planes) into the preparation cache "
-                      "(--cache DIR, default PROJECT.cache)",
+                      "prepare one station (load, colour, SURF features, planes; with automatic pairs also its "
+                      "summary for the pair search) into the preparation cache (--cache DIR, default PROJECT.cache)",
                       &Run});
 
 }  // namespace

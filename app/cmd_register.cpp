@@ -199,6 +199,7 @@ int Run(const RegisterArgs& args) {
         if (pr.adjustment) {
           std::cout << "; adjusted residual " << Fixed(pr.adjustment->rotation_deg, 3) << " deg, "
                     << Fixed(pr.adjustment->translation_m * 1000, 1) << " mm";
+          if (pr.adjustment->sigmas >= 0) std::cout << " (" << Fixed(pr.adjustment->sigmas, 1) << " sigma)";
         }
       } else {
         std::cout << ": " << pr.reason;
@@ -212,7 +213,11 @@ int Run(const RegisterArgs& args) {
       std::cout << ": closure " << Fixed(l.rotation_error_before_deg, 3) << " deg / "
                 << Fixed(l.translation_error_before_m * 1000, 1) << " mm before, largest pair residual "
                 << Fixed(l.rotation_error_after_deg, 3) << " deg / " << Fixed(l.translation_error_after_m * 1000, 1)
-                << " mm after" << (l.consistent ? "" : " (INCONSISTENT)") << "\n";
+                << " mm after";
+      if (!l.consistent)
+        std::cout << " (INCONSISTENT: beyond " << Fixed(l.rotation_tolerance_deg, 3) << " deg / "
+                  << Fixed(l.translation_tolerance_m * 1000, 1) << " mm, what its pairs predict)";
+      std::cout << "\n";
     }
     if (StationCache* cache = session.cache()) {
       const int reused = cache->stats().pairs_reused, registered = cache->stats().pairs_registered;

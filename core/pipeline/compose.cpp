@@ -1,6 +1,7 @@
 // From pairs to stations: world_from_station from the reference over the ok pairs, with the global
 // adjustment and the loop check of pose_graph.h.
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <sstream>
 
@@ -10,25 +11,46 @@
 namespace stationreg {
 namespace {
 
-// The pair's information for the pose graph, from what its registration says about itself: the
-// fine step's residual and how well each axis is constrained; a coarse-only pair weighs less.
-Eigen::Matrix<double, 6, 6> PairInformation(const PairResult& p) {
-  double sigma_t = 0.02, sigma_r = 0.005;
-  std::array<double, 3> ts{1, 1, 1}, rs{1, 1, 1};
+// The pair's information for the pose graph: its own predicted uncertainty, diagonal in the target frame.
+// The fine step's point residual (its RMSE: the planes' or, when the whole-cloud ICP gave the pose, the
+// ICP's; at least 2 mm) is the pose's standard deviation along a direction held as well as by an orthogonal
+// corner; a direction held less well (axis strength s of the planes, or for the whole-cloud ICP its
+// per-direction conditioning over a corner's 0.25) carries s times the information (information adds over
+// the constraints; s is clamped to [0.05, 1]). Rotation: that deviation over a 3 m lever arm (at least
+// 0.5 mrad). A direction the planes left free and the pipeline kept from a photo coarse estimate has that
+// estimate's predicted deviation (CoarseResult::translation_sigma_m). A coarse-only pair: its coarse RMSE (at least 2
+// cm) and over the same lever arm (at least 5 mrad).
+Eigen::Matrix<double, 6, 6> PairInformation(const PairResult& p, const PipelineOptions& options) {
+  constexpr double kLever = 3.0;
+  std::array<double, 3> sigma_t{0.02, 0.02, 0.02}, sigma_r{0.005, 0.005, 0.005};
   if (p.fine && p.FineOk()) {
-    sigma_t = std::max(p.fine->rmse_m, 0.002);
-    sigma_r = std::max(sigma_t / 3.0, 0.0005);
-    ts = p.fine->axis_strength;
-    rs = p.fine->rotation_strength;
+    const bool by_icp = p.fine_decision->method != FineMethod::kPlanes && p.icp;
+    const double s0 = std::max(by_icp ? p.icp->rmse_m : p.fine->rmse_m, 0.002);
+    const double r0 = std::max(s0 / kLever, 0.0005);
+    for (int i = 0; i < 3; ++i) {
+      double st = p.fine->axis_strength[i], sr = p.fine->rotation_strength[i];
+      if (by_icp) {
+        sr = p.icp->direction_conditioning[i] / 0.25;
+        st = p.icp->direction_conditioning[3 + i] / 0.25;
+      }
+      st = std::clamp(st, 0.05, 1.0);
+      sr = std::clamp(sr, 0.05, 1.0);
+      sigma_t[i] = s0 / std::sqrt(st);
+      sigma_r[i] = r0 / std::sqrt(sr);
+      const bool kept_from_start = !by_icp && p.fine_decision->direction_from_start &&
+                                   p.fine->axis_strength[i] < options.fine.min_axis_strength && p.coarse;
+      if (kept_from_start) sigma_t[i] = std::max(sigma_t[i], p.coarse->translation_sigma_m);
+    }
   } else if (p.coarse && p.coarse->success && p.coarse_method == CoarseMethod::kPhotos) {
-    sigma_t = std::max(p.coarse->rmse_m, 0.02);
-    sigma_r = std::max(sigma_t / 3.0, 0.005);
+    const double s0 = std::max(p.coarse->rmse_m, 0.02);
+    sigma_t = {s0, s0, s0};
+    const double r0 = std::max(s0 / kLever, 0.005);
+    sigma_r = {r0, r0, r0};
   }
   Eigen::Matrix<double, 6, 6> info = Eigen::Matrix<double, 6, 6>::Zero();
   for (int i = 0; i < 3; ++i) {
-    const double st = std::clamp(ts[i], 0.05, 1.0), sr = std::clamp(rs[i], 0.05, 1.0);
-    info(i, i) = st * st / (sigma_t * sigma_t);
-    info(3 + i, 3 + i) = sr * sr / (sigma_r * sigma_r);
+    info(i, i) = 1.0 / (sigma_t[i] * sigma_t[i]);
+    info(3 + i, 3 + i) = 1.0 / (sigma_r[i] * sigma_r[i]);
   }
   return info;
 }
@@ -87,7 +109,7 @@ void ComposeStations(const Project& project, const PipelineOptions& options, Pro
     e.target = t;
     e.source = s;
     e.target_from_source = p.target_from_source;
-    e.information = PairInformation(p);
+    e.information = PairInformation(p, options);
     edges.push_back(e);
     edge_pair.push_back(static_cast<int>(i));
   }
@@ -98,7 +120,8 @@ void ComposeStations(const Project& project, const PipelineOptions& options, Pro
   for (size_t e = 0; e < edges.size(); ++e) {
     PairResult& p = result->pairs[edge_pair[e]];
     if (g.reached[edges[e].target] && g.reached[edges[e].source])
-      p.adjustment = PairResult::Residual{g.edge_rotation_residual_deg[e], g.edge_translation_residual_m[e]};
+      p.adjustment =
+          PairResult::Residual{g.edge_rotation_residual_deg[e], g.edge_translation_residual_m[e], g.edge_sigmas[e]};
     if (!g.edge_excluded[e]) continue;
     p.ok = false;
     p.flagged = true;
@@ -112,6 +135,8 @@ void ComposeStations(const Project& project, const PipelineOptions& options, Pro
     lr.rotation_error_after_deg = l.rotation_error_after_deg;
     lr.translation_error_after_m = l.translation_error_after_m;
     lr.consistent = l.consistent;
+    lr.rotation_tolerance_deg = l.rotation_tolerance_deg;
+    lr.translation_tolerance_m = l.translation_tolerance_m;
     result->loops.push_back(lr);
   }
 

@@ -100,6 +100,19 @@ void PrepareForProject(Session& session, int index, const PipelineOptions& optio
   session.PrepareStationFor(index, options, photos, planes, job);
 }
 
+bool PrepareStationJob(Session& session, int index, const PipelineOptions& options, JobControl* job) {
+  PrepareForProject(session, index, options, job);
+  const Project& project = session.project();
+  StationCache* cache = session.cache();
+  // The summary is keyed by the station's files: a station edited in the session has none to key it by.
+  if (!project.auto_pairs || !cache || session.Data(index).cache_key.empty()) return false;
+  const Station& st = project.stations.at(index);
+  const std::string key = StationCache::SummaryKey(StationInputs(project, index, options));
+  StationSummary existing;
+  if (cache->LoadSummary(key, st.id, &existing)) return true;
+  return cache->StoreSummary(key, st.id, SummariseStation(st, session.Data(index)));
+}
+
 JobPlan PlanProject(Session& session, const PipelineOptions& options, JobControl* job) {
   options.Check();
   const Project& project = session.project();

@@ -30,6 +30,11 @@ struct JobPlan {
 // work Session::RegisterProject does for it).
 void PrepareForProject(Session& session, int index, const PipelineOptions& options, JobControl* job = nullptr);
 
+// The `prepare` job: PrepareForProject, and with automatic pairs and a cache also the station's summary
+// entry (what PlanSummary reads), so that planning after the preparation jobs loads no station again.
+// Returns whether the summary entry is in the cache afterwards (false without automatic pairs or cache).
+bool PrepareStationJob(Session& session, int index, const PipelineOptions& options, JobControl* job = nullptr);
+
 // `options` with the inner loops' threads set for `tasks` tasks running side by side on options.threads.
 PipelineOptions InnerThreadOptions(const PipelineOptions& options, int tasks);
 

@@ -330,8 +330,11 @@ std::vector<Row> BuildTable() {
         "a clearly different alternative reaching this fraction of the best's agreement makes it ambiguous");
 
   auto pg = [](PipelineOptions& o) -> PoseGraphOptions& { return o.pose_graph; };
+  t.Add("pose_graph.loop_sigmas", pg, &PoseGraphOptions::loop_sigmas,
+        "a pair disagreeing with the rest of the graph by more than this many of its own standard deviations "
+        "is flagged");
   t.Add("pose_graph.max_rotation_deg", pg, &PoseGraphOptions::max_rotation_deg,
-        "a pair disagreeing with the rest of the graph by more than this rotation (degrees) is flagged ...");
+        "whatever its uncertainty, a pair disagreeing by more than this rotation (degrees) is flagged ...");
   t.Add("pose_graph.max_translation_m", pg, &PoseGraphOptions::max_translation_m,
         "... or by more than this translation (metres)");
   t.Add("pose_graph.max_iterations", pg, &PoseGraphOptions::max_iterations, "adjustment iterations");

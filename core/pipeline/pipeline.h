@@ -61,7 +61,15 @@ struct PipelineOptions {
   // it is taken only when its normal matrix shows every direction constrained and its residual and
   // overlap are good (IcpOptions), else the pair keeps the planes' outcome.
   bool fine_icp = true;
-  IcpOptions icp;
+  // Its overlap floor (min_fitness) is the pair's min_overlap (5 %), not the ICP's own default: how much the
+  // stations share is the pair's overlap and free-space tests' to judge, and stations along a street share
+  // 5 to 10 % of their points; the ICP judges whether the geometry fixes the pose (conditioning, residual,
+  // convergence).
+  IcpOptions icp = [] {
+    IcpOptions o;
+    o.min_fitness = 0.05;
+    return o;
+  }();
   // When the planes fix every direction, the whole-cloud ICP refines their solve: a plane pair's offset is
   // only as good as its association, and a denser scan finds more patches a few centimetres in front of a
   // plane whose partner the other station lacks; the point-to-plane ICP needs no association. Its working
@@ -185,6 +193,10 @@ struct PairResult {
   // pair, how far it disagrees with what the others give. Result JSON `adjustment`.
   struct Residual {
     double rotation_deg = 0, translation_m = 0;
+    // The residual in standard deviations of the pair's own predicted uncertainty (the pose graph's
+    // Mahalanobis distance; the loop check flags beyond pose_graph.loop_sigmas). -1 when not known (a
+    // result file written before it was recorded).
+    double sigmas = -1;
   };
   std::optional<Residual> adjustment;
   double seconds = 0;
@@ -206,6 +218,8 @@ struct LoopResult {
   double rotation_error_before_deg = 0, translation_error_before_m = 0;
   double rotation_error_after_deg = 0, translation_error_after_m = 0;
   bool consistent = true;
+  // The closure bound the loop was checked against (PoseGraphLoop); 0 when not known.
+  double rotation_tolerance_deg = 0, translation_tolerance_m = 0;
 };
 
 // With automatic pairs: a candidate pair, what proposed it and how its verification went.

@@ -4,6 +4,7 @@
 #include <ceres/rotation.h>
 
 #include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
@@ -146,8 +147,43 @@ int Adjust(const Graph& g, const std::vector<bool>& active, const std::vector<bo
   return static_cast<int>(summary.iterations.size());
 }
 
-// Largest normalised residual (residual / limit, the larger of rotation and translation) over the
-// active edges.
+// The edge's residual E = inv(W_t) W_s inv(Z) as [translation; rotation vector], the PairCost's
+// convention, and its Mahalanobis distance under the edge's information (standard deviations).
+double EdgeSigmas(const PoseGraphEdge& edge, const Mat4& world_from_target, const Mat4& world_from_source) {
+  const Mat4 E = InverseRigid(world_from_target) * world_from_source * InverseRigid(edge.target_from_source);
+  const Eigen::AngleAxisd aa(ProjectToRotation(E.topLeftCorner<3, 3>()));
+  Vec6 r;
+  r.head<3>() = E.topRightCorner<3, 1>();
+  r.tail<3>() = aa.angle() * aa.axis();
+  const Mat6 info = 0.5 * (edge.information + edge.information.transpose());
+  return std::sqrt(std::max(0.0, r.dot(info * r)));
+}
+
+// The edge's predicted standard deviations from its information: the largest over directions, of
+// translation (m) and of rotation (rad).
+void EdgeDeviation(const PoseGraphEdge& edge, double* sigma_t, double* sigma_r) {
+  const Mat6 info = 0.5 * (edge.information + edge.information.transpose());
+  Eigen::SelfAdjointEigenSolver<Mat6> es(info);
+  Mat6 cov = Mat6::Zero();
+  for (int k = 0; k < 6; ++k) {
+    const double l = std::max(es.eigenvalues()(k), 1e-12);
+    cov += es.eigenvectors().col(k) * es.eigenvectors().col(k).transpose() / l;
+  }
+  *sigma_t = std::sqrt(Eigen::SelfAdjointEigenSolver<Mat3>(cov.topLeftCorner<3, 3>()).eigenvalues()(2));
+  *sigma_r = std::sqrt(Eigen::SelfAdjointEigenSolver<Mat3>(cov.bottomRightCorner<3, 3>()).eigenvalues()(2));
+}
+
+// How far an edge disagrees with poses, as a fraction of what the loop check allows: the larger of its
+// Mahalanobis distance over loop_sigmas and its rotation and translation over the fixed limits.
+double Disagreement(const PoseGraphEdge& edge, const Mat4& world_from_target, const Mat4& world_from_source,
+                    const PoseGraphOptions& o) {
+  double rd, tm;
+  RelativeResidual(world_from_target, world_from_source, edge.target_from_source, &rd, &tm);
+  return std::max({rd / o.max_rotation_deg, tm / o.max_translation_m,
+                   EdgeSigmas(edge, world_from_target, world_from_source) / o.loop_sigmas});
+}
+
+// Largest normalised residual (Disagreement) over the active edges.
 double WorstResidual(const Graph& g, const std::vector<bool>& active, const std::vector<bool>& reached,
                      const std::vector<Mat4>& poses, const PoseGraphOptions& o, int* worst_edge) {
   double worst = 0;
@@ -155,9 +191,7 @@ double WorstResidual(const Graph& g, const std::vector<bool>& active, const std:
   for (size_t e = 0; e < g.edges->size(); ++e) {
     const PoseGraphEdge& edge = (*g.edges)[e];
     if (!active[e] || !reached[edge.target] || !reached[edge.source]) continue;
-    double rd, tm;
-    RelativeResidual(poses[edge.target], poses[edge.source], edge.target_from_source, &rd, &tm);
-    const double v = std::max(rd / o.max_rotation_deg, tm / o.max_translation_m);
+    const double v = Disagreement(edge, poses[edge.target], poses[edge.source], o);
     if (v > worst) {
       worst = v;
       if (worst_edge) *worst_edge = static_cast<int>(e);
@@ -197,6 +231,7 @@ void PoseGraphOptions::Check() const {
   if (!(max_translation_m > 0)) throw InputError("pose graph: max_translation_m must be > 0");
   if (max_iterations < 1) throw InputError("pose graph: max_iterations must be >= 1");
   if (!(robust_sigmas > 0)) throw InputError("pose graph: robust_sigmas must be > 0");
+  if (!(loop_sigmas > 0)) throw InputError("pose graph: loop_sigmas must be > 0");
 }
 
 void RelativeResidual(const Mat4& world_from_target, const Mat4& world_from_source, const Mat4& target_from_source,
@@ -251,9 +286,7 @@ PoseGraphResult OptimizePoseGraph(int node_count, int reference, const std::vect
       Solution s = Solve(g, trial, options);
       if (CountReached(s.reached) < reached_all) continue;  // a bridge: nothing else checks it
       const double rest = WorstResidual(g, trial, s.reached, s.poses, options, nullptr);
-      double rd, tm;
-      RelativeResidual(s.poses[edges[c].target], s.poses[edges[c].source], edges[c].target_from_source, &rd, &tm);
-      const double disagreement = std::max(rd / options.max_rotation_deg, tm / options.max_translation_m);
+      const double disagreement = Disagreement(edges[c], s.poses[edges[c].target], s.poses[edges[c].source], options);
       const double weight = edges[c].information.trace();
       const double tol = 1e-6 * (1 + best_rest);
       bool better = false;
@@ -277,11 +310,17 @@ PoseGraphResult OptimizePoseGraph(int node_count, int reference, const std::vect
     double rd, tm;
     RelativeResidual(best_sol.poses[edges[best].target], best_sol.poses[edges[best].source],
                      edges[best].target_from_source, &rd, &tm);
+    const double sigmas =
+        EdgeSigmas(edges[best], best_sol.poses[edges[best].target], best_sol.poses[edges[best].source]);
+    double sd_t, sd_r;
+    EdgeDeviation(edges[best], &sd_t, &sd_r);
     active[best] = false;
     result.edge_excluded[best] = true;
     std::string why = "disagrees with the other pairs around its loops by " + Fmt(rd, 2) + " deg / " + Fmt(tm, 3) +
-                      " m (limits " + Fmt(options.max_rotation_deg, 2) + " deg / " + Fmt(options.max_translation_m, 3) +
-                      " m); left out of the adjustment";
+                      " m, " + Fmt(sigmas, 1) + " standard deviations of its own uncertainty (about " +
+                      Fmt(sd_r * 180 / M_PI, 3) + " deg / " + Fmt(sd_t, 4) + " m; at most " +
+                      Fmt(options.loop_sigmas, 1) + " allowed, and at most " + Fmt(options.max_rotation_deg, 2) +
+                      " deg / " + Fmt(options.max_translation_m, 3) + " m); left out of the adjustment";
     if (ties > 0) {
       why +=
           " (its loop has no other pair to tell which one is wrong; this one has the least support: "
@@ -296,10 +335,12 @@ PoseGraphResult OptimizePoseGraph(int node_count, int reference, const std::vect
   result.iterations = sol.iterations;
   result.edge_rotation_residual_deg.assign(m, 0);
   result.edge_translation_residual_m.assign(m, 0);
+  result.edge_sigmas.assign(m, 0);
   for (size_t e = 0; e < m; ++e) {
     if (!sol.reached[edges[e].target] || !sol.reached[edges[e].source]) continue;
     RelativeResidual(sol.poses[edges[e].target], sol.poses[edges[e].source], edges[e].target_from_source,
                      &result.edge_rotation_residual_deg[e], &result.edge_translation_residual_m[e]);
+    result.edge_sigmas[e] = EdgeSigmas(edges[e], sol.poses[edges[e].target], sol.poses[edges[e].source]);
   }
 
   // Loops: fundamental cycles of the BFS tree over all pairs, closure of the measurements before.
@@ -340,9 +381,22 @@ PoseGraphResult OptimizePoseGraph(int node_count, int reference, const std::vect
     loop.edges.push_back(static_cast<int>(e));
     RelativeResidual(tree_poses[t], tree_poses[s], edges[e].target_from_source, &loop.rotation_error_before_deg,
                      &loop.translation_error_before_m);
+    // What the loop's pairs predict for its closure: their deviations added in quadrature, a pair's
+    // rotation deviation also moving the rest of the loop by its lever arm (the pair's translation).
+    double var_t = 0, var_r = 0;
+    for (int le : loop.edges) {
+      double sd_t, sd_r;
+      EdgeDeviation(edges[le], &sd_t, &sd_r);
+      const double lever = edges[le].target_from_source.topRightCorner<3, 1>().norm();
+      var_t += sd_t * sd_t + (sd_r * lever) * (sd_r * lever);
+      var_r += sd_r * sd_r;
+    }
     const double scale = std::sqrt(static_cast<double>(loop.edges.size()));
-    loop.consistent = loop.rotation_error_before_deg <= options.max_rotation_deg * scale &&
-                      loop.translation_error_before_m <= options.max_translation_m * scale;
+    loop.rotation_tolerance_deg =
+        std::min(options.max_rotation_deg * scale, options.loop_sigmas * std::sqrt(var_r) * 180 / M_PI);
+    loop.translation_tolerance_m = std::min(options.max_translation_m * scale, options.loop_sigmas * std::sqrt(var_t));
+    loop.consistent = loop.rotation_error_before_deg <= loop.rotation_tolerance_deg &&
+                      loop.translation_error_before_m <= loop.translation_tolerance_m;
     for (int le : loop.edges) {
       if (result.edge_excluded[le]) continue;
       loop.rotation_error_after_deg = std::max(loop.rotation_error_after_deg, result.edge_rotation_residual_deg[le]);

@@ -21,8 +21,13 @@ struct PoseGraphEdge {
 };
 
 struct PoseGraphOptions {
-  // A pair whose measurement differs from what the rest of the graph says by more than this is
-  // flagged (both limits are checked; either one exceeded flags).
+  // A pair whose measurement differs from what the rest of the graph says by more than its own predicted
+  // uncertainty allows is flagged: its 6-D residual against the adjusted poses, whitened by its
+  // information (the Mahalanobis distance), beyond loop_sigmas. 5 standard deviations: a pair that agrees
+  // within its uncertainty exceeds it with a probability of about 3e-4 (chi-square, 6 degrees of freedom).
+  double loop_sigmas = 5.0;
+  // Whatever its uncertainty, a pair differing by more than this is flagged too (either limit exceeded
+  // flags), so that a pair that claims a large uncertainty cannot carry a gross error in.
   double max_rotation_deg = 1.0;
   double max_translation_m = 0.05;
   int max_iterations = 50;
@@ -42,7 +47,11 @@ struct PoseGraphLoop {
   // poses sit from the measured pairs: the largest pair residual around the loop (excluded pairs
   // not counted).
   double rotation_error_after_deg = 0, translation_error_after_m = 0;
-  bool consistent = true;  // closure before within the limits (scaled by the loop length)
+  // Closure before within what the loop's pairs predict: loop_sigmas times the root sum of squares of
+  // their standard deviations (a rotation's lever arm being the pair's translation), and within the fixed
+  // limits scaled by the square root of the loop's length.
+  bool consistent = true;
+  double rotation_tolerance_deg = 0, translation_tolerance_m = 0;  // the bound the closure was checked against
 };
 
 struct PoseGraphResult {
@@ -52,8 +61,9 @@ struct PoseGraphResult {
   std::vector<bool> reached;
   std::vector<bool> edge_excluded;       // flagged pairs, left out of the adjustment
   std::vector<std::string> edge_reason;  // why, for excluded edges
-  // Per edge, the residual of the adjusted poses against its measurement.
-  std::vector<double> edge_rotation_residual_deg, edge_translation_residual_m;
+  // Per edge, the residual of the adjusted poses against its measurement, and that residual in standard
+  // deviations of the pair's own uncertainty (the Mahalanobis distance under its information).
+  std::vector<double> edge_rotation_residual_deg, edge_translation_residual_m, edge_sigmas;
   std::vector<PoseGraphLoop> loops;
   int iterations = 0;
 };

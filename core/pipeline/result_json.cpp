@@ -198,9 +198,13 @@ json PairJson(const PairResult& p) {
     j["steps"] = steps;
   }
   if (p.flagged) j["flagged"] = true;
-  if (p.adjustment)
+  if (p.adjustment) {
     j["adjustment"] = {{"rotation_residual_deg", p.adjustment->rotation_deg},
                        {"translation_residual_m", p.adjustment->translation_m}};
+    // To a millionth: a tree pair's zero residual is rounding noise of its transform's last bits, which a
+    // pair read back from a result file does not reproduce.
+    if (p.adjustment->sigmas >= 0) j["adjustment"]["sigmas"] = std::round(p.adjustment->sigmas * 1e6) / 1e6;
+  }
   j["seconds"] = p.seconds;
   return j;
 }
@@ -480,6 +484,7 @@ PairResult ReadPair(const Reader& rd, const json& j, const std::string& where) {
     PairResult::Residual r;
     r.rotation_deg = rd.Num(rd.Need(a, "rotation_residual_deg", wa), wa + ".rotation_residual_deg");
     r.translation_m = rd.Num(rd.Need(a, "translation_residual_m", wa), wa + ".translation_residual_m");
+    if (a.contains("sigmas")) r.sigmas = rd.Num(a["sigmas"], wa + ".sigmas");
     p.adjustment = r;
   }
   if (j.contains("seconds")) p.seconds = rd.Num(j["seconds"], where + ".seconds");
@@ -539,6 +544,10 @@ std::string ResultToJson(const ProjectResult& result) {
                        {"rotation_error_after_deg", l.rotation_error_after_deg},
                        {"translation_error_after_m", l.translation_error_after_m},
                        {"consistent", l.consistent}});
+      if (l.rotation_tolerance_deg > 0 || l.translation_tolerance_m > 0) {
+        loops.back()["rotation_tolerance_deg"] = l.rotation_tolerance_deg;
+        loops.back()["translation_tolerance_m"] = l.translation_tolerance_m;
+      }
     }
     j["loops"] = loops;
   }
@@ -627,6 +636,10 @@ ProjectResult ParseResultJson(const std::string& text, const std::string& path) 
       l.rotation_error_after_deg = rd.Num(rd.Need(loops[i], "rotation_error_after_deg", w), w);
       l.translation_error_after_m = rd.Num(rd.Need(loops[i], "translation_error_after_m", w), w);
       l.consistent = rd.Bool(rd.Need(loops[i], "consistent", w), w + ".consistent");
+      if (loops[i].contains("rotation_tolerance_deg"))
+        l.rotation_tolerance_deg = rd.Num(loops[i]["rotation_tolerance_deg"], w + ".rotation_tolerance_deg");
+      if (loops[i].contains("translation_tolerance_m"))
+        l.translation_tolerance_m = rd.Num(loops[i]["translation_tolerance_m"], w + ".translation_tolerance_m");
       r.loops.push_back(l);
     }
   }

@@ -431,6 +431,44 @@ struct FineTools {
   size_t fit_points = 0;  // source points the fit measure counts
 };
 
+// The scan's angular step (radians): the solid angle its points cover seen from the scanner (equal-area
+// direction cells of about 1.4 x 1.4 deg that hold a point, over a strided sample of at most 200000 points)
+// over the number of points. 0 for an empty cloud.
+double AngularStep(const Cloud& cloud, const Vec3& origin) {
+  const size_t n = cloud.size();
+  if (n == 0) return 0;
+  constexpr int kAz = 256, kZ = 128;  // azimuth cells x cells of equal height in sin(elevation)
+  std::vector<uint8_t> hit(kAz * kZ, 0);
+  const size_t stride = std::max<size_t>(1, n / 200000);
+  for (size_t i = 0; i < n; i += stride) {
+    const Vec3 d = cloud.positions[i].cast<double>() - origin;
+    const double r = d.norm();
+    if (!(r > 0)) continue;
+    const int a = std::clamp(static_cast<int>((std::atan2(d.y(), d.x()) + M_PI) / (2 * M_PI) * kAz), 0, kAz - 1);
+    const int z = std::clamp(static_cast<int>((d.z() / r + 1) / 2 * kZ), 0, kZ - 1);
+    hit[z * kAz + a] = 1;
+  }
+  const double cells = static_cast<double>(std::count(hit.begin(), hit.end(), 1));
+  const double solid_angle = cells * 4 * M_PI / (kAz * kZ);
+  return std::sqrt(solid_angle / static_cast<double>(n));
+}
+
+// The whole-cloud ICP at the resolution the scans have where the stations overlap: the shared surfaces lie
+// at about the stations' distance from the target's scanner, where its points are spacing = distance x
+// angular step apart. Normals need several neighbours (radius 1.5 spacings) and a source point's nearest
+// target point on the same surface may be half a spacing away, so the voxel and the final correspondence
+// distance are at least half a spacing and the first one 1.4 spacings. A dense scan (spacing under the
+// options' own scales) keeps the options as they are.
+IcpOptions IcpAtScanSpacing(const IcpOptions& o, double spacing) {
+  IcpOptions io = o;
+  if (!(spacing > 0)) return io;
+  io.voxel_m = std::max(o.voxel_m, 0.5 * spacing);
+  io.normal_radius_m = std::max(o.normal_radius_m, 1.5 * spacing);
+  io.max_distance_end_m = std::max(o.max_distance_end_m, 0.5 * spacing);
+  io.max_distance_start_m = std::max(o.max_distance_start_m, 1.4 * spacing);
+  return io;
+}
+
 // Every stride-th point (scan order: an even angular subsample), at most max_points; positions only.
 Cloud Thinned(const Cloud& cloud, size_t max_points) {
   Cloud out;
@@ -847,8 +885,20 @@ PairResult Session::RegisterPairImpl(const std::string& target, const std::strin
     r.fine = FineRegister(T.cloud, dt.planes, S.cloud, ds.planes, start.target_from_source, options.fine, choices,
                           SubJob(job, 0.6, 0.8).get());
     FineTools tools;
+    const double target_step = AngularStep(T.cloud, dt.origin);
+    bool resolution_noted = false;
     tools.icp = [&](const Mat4& from, JobControl* j) {
-      return PointToPlaneIcp(T.cloud, S.cloud, from, options.icp, j);
+      const Vec3 source_origin = from.topLeftCorner<3, 3>() * ds.origin + from.topRightCorner<3, 1>();
+      const double spacing = (source_origin - dt.origin).norm() * target_step;
+      const IcpOptions io = IcpAtScanSpacing(options.icp, spacing);
+      if (!resolution_noted && io.voxel_m != options.icp.voxel_m) {
+        resolution_noted = true;
+        r.notes.push_back("fine: whole-cloud ICP at the scans' resolution where they overlap (" + T.id + "'s points " +
+                          Fixed(spacing, 3) + " m apart at " + Fixed((source_origin - dt.origin).norm(), 1) +
+                          " m): voxel " + Fixed(io.voxel_m, 3) + " m, normals over " + Fixed(io.normal_radius_m, 3) +
+                          " m, final distance " + Fixed(io.max_distance_end_m, 3) + " m");
+      }
+      return PointToPlaneIcp(T.cloud, S.cloud, from, io, j);
     };
     tools.fit = [&](const Mat4& pose) {
       return NearShare(*impl_->Grid(ti, options.icp.max_distance_end_m), S.cloud, pose);

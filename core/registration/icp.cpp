@@ -152,6 +152,7 @@ IcpResult PointToPlaneIcp(const Cloud& target, const Cloud& source, const Mat4& 
     double r;
     Vec6 J;
     double d2;
+    Vec3 p = Vec3::Zero(), n = Vec3::Zero();  // the source point under the pose, and its target normal
   };
   std::vector<Corr> corr;
   corr.reserve(sp.size());
@@ -177,6 +178,8 @@ IcpResult PointToPlaneIcp(const Cloud& target, const Cloud& source, const Mat4& 
       k.r = n.dot(p - tp[bj].cast<double>());
       k.J << ((p - c).cross(n)) / gyr, n;
       k.d2 = (tp[bj].cast<double>() - p).squaredNorm();
+      k.p = p;
+      k.n = n;
       corr.push_back(k);
     }
     size_t matched = corr.size();
@@ -293,10 +296,26 @@ IcpResult PointToPlaneIcp(const Cloud& target, const Cloud& source, const Mat4& 
     res.reason = "ICP result has too few correspondences to judge";
     return res;
   }
+  // The conditioning is read with rotation about the correspondences' own centroid, scaled by their own
+  // radius of gyration: the surfaces that hold the fit are the overlapping ones, and where they are a small
+  // patch of the source (a few per cent of a street station's points, metres from its centre) the whole
+  // cloud's extent would make every rotation about the patch look weak beside the translations.
+  Vec3 cc = Vec3::Zero();
+  for (const Corr& k : corr) cc += k.p;
+  cc /= static_cast<double>(corr.size());
+  double gc = 0;
+  for (const Corr& k : corr) gc += (k.p - cc).squaredNorm();
+  gc = std::sqrt(gc / static_cast<double>(corr.size()));
+  if (!(gc > 1e-6)) {
+    res.reason = "the ICP's correspondences are all in one place";
+    return res;
+  }
   Mat6 H = Mat6::Zero();
   double ss = 0;
   for (const Corr& k : corr) {
-    H.noalias() += k.J * k.J.transpose();
+    Vec6 J;
+    J << ((k.p - cc).cross(k.n)) / gc, k.n;
+    H.noalias() += J * J.transpose();
     ss += k.r * k.r;
   }
   res.rmse_m = std::sqrt(ss / corr.size());

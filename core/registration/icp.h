@@ -32,7 +32,7 @@ struct IcpOptions {
   double convergence_rotation_deg = 1e-3;
   double convergence_translation_m = 1e-5;
   // Acceptance (IcpResult::success). Conditioning: every direction's eigenvalue of the normal
-  // matrix (rotation scaled by the source's radius of gyration, so that both are metres of surface
+  // matrix (rotation about the correspondences' centroid, scaled by their radius of gyration: both in metres of surface
   // motion) at least this fraction of the largest. An orthogonal corner of three equal faces gives
   // about 0.25; a floor and one wall give noise level (under 1e-3). 0.02 means the weakest
   // direction is held by at least 2 % of the strongest's residual growth per unit motion, i.e. a

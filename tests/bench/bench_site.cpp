@@ -218,6 +218,7 @@ constexpr double kStrong = 0.3;
 
 struct Quality {
   int candidates = 0, accepted = 0, true_pairs = 0, found_true = 0, false_links = 0;
+  int true_candidates = 0;                 // truly overlapping pairs among the candidates
   int strong_pairs = 0, found_strong = 0;  // pairs with at least kStrong overlap
   int registered = 0, within = 0, stations = 0;
   std::vector<double> rotation_deg, translation_m;  // per registered station, against the ground truth
@@ -229,6 +230,9 @@ Quality Evaluate(const Project& project, const ProjectResult& r, const Truth& tr
   q.candidates = r.candidates.empty() ? static_cast<int>(r.pairs.size()) : static_cast<int>(r.candidates.size());
   q.true_pairs = static_cast<int>(truth.size());
   for (const auto& [k, o] : truth) q.strong_pairs += o >= kStrong;
+  for (const CandidateResult& c : r.candidates)
+    q.true_candidates += truth.count(
+        {std::min(c.candidate.target, c.candidate.source), std::max(c.candidate.target, c.candidate.source)});
   for (const PairResult& p : r.pairs) {
     if (!p.ok) continue;
     ++q.accepted;
@@ -285,6 +289,9 @@ void PrintQuality(const char* label, const Quality& q, const RunStats& st) {
               q.false_links, q.false_links ? ": " : "", Join(q.false_names).c_str());
   std::printf("  %-22s pairs overlapping by at least %.0f%%: %d, recall %5.1f%%\n", "", 100 * kStrong, q.strong_pairs,
               q.strong_pairs ? 100.0 * q.found_strong / q.strong_pairs : 0.0);
+  if (q.candidates > 0 && q.true_candidates > 0)
+    std::printf("  %-22s overlapping pairs among the candidates: %d (candidate recall %5.1f%%)\n", "",
+                q.true_candidates, q.true_pairs ? 100.0 * q.true_candidates / q.true_pairs : 0.0);
   std::printf("  %-22s stations registered %d of %d, within 0.05 deg and 1 cm: %d%s%s\n", "", q.registered, q.stations,
               q.within, q.off_names.empty() ? "" : "; off: ", Join(q.off_names).c_str());
   auto median_max = [](std::vector<double> v, double* median, double* max) {
@@ -303,6 +310,32 @@ void PrintQuality(const char* label, const Quality& q, const RunStats& st) {
       "", rm, rx, 1000 * tm, 1000 * tx);
   std::printf("  %-22s wall %.1f s (%.2f s a station), CPU %.1f s, peak %.0f MB\n", "", st.wall_s,
               st.wall_s / std::max(1, q.stations), st.cpu_s, st.peak_mb);
+}
+
+// Every truly overlapping pair: its overlap, whether a candidate proposed it (and by which cues), and the
+// verdict of each run given (`runs`: label and result), the reason cut to its first tests.
+void PrintTruePairs(const Truth& truth, const std::vector<std::pair<std::string, const ProjectResult*>>& runs) {
+  std::printf("  truly overlapping pairs, one a line (overlap; per run: link, or the test that refused it):\n");
+  std::vector<std::pair<double, std::pair<std::string, std::string>>> order;
+  for (const auto& [k, o] : truth) order.push_back({-o, k});
+  std::sort(order.begin(), order.end());
+  for (const auto& [neg, k] : order) {
+    std::printf("    %s-%s %5.1f%%", k.first.c_str(), k.second.c_str(), -100 * neg);
+    for (const auto& [label, r] : runs) {
+      std::string verdict = "not a candidate";
+      for (const PairResult& p : r->pairs)
+        if (std::min(p.target, p.source) == k.first && std::max(p.target, p.source) == k.second)
+          verdict = p.ok ? "link" : "failed: " + p.reason;
+      for (const CandidateResult& c : r->candidates)
+        if (std::min(c.candidate.target, c.candidate.source) == k.first &&
+            std::max(c.candidate.target, c.candidate.source) == k.second) {
+          verdict = "[" + Join(c.candidate.cues) + "] " + (c.accepted ? "link" : "refused: " + c.reason);
+        }
+      if (verdict.size() > 260) verdict = verdict.substr(0, 257) + "...";
+      std::printf("\n      %s: %s", label.c_str(), verdict.c_str());
+    }
+    std::printf("\n");
+  }
 }
 
 }  // namespace
@@ -412,7 +445,10 @@ int main(int argc, char** argv) {
         std::printf("  automatic pairs: failed: %s\n", first.error.c_str());
         continue;
       }
-      PrintQuality("automatic pairs", Evaluate(p, ReadResultJson(dir + "/auto.json"), truth), first);
+      const ProjectResult auto_result = ReadResultJson(dir + "/auto.json");
+      PrintQuality("automatic pairs", Evaluate(p, auto_result, truth), first);
+      const bool smallest = n == *std::min_element(sizes.begin(), sizes.end());
+      if (!naive || !smallest) PrintTruePairs(truth, {{"automatic", &auto_result}});
       const RunStats second = RunChild(shuffled, cache, dir + "/auto2.json", threads);
       if (second.ok) {
         const bool same = ResultText(dir + "/auto.json") == ResultText(dir + "/auto2.json");
@@ -444,7 +480,7 @@ int main(int argc, char** argv) {
                     first.cpu_s / n / first_per_station, n / sizes.front());
       }
 
-      if (naive && n == *std::min_element(sizes.begin(), sizes.end())) {
+      if (naive && smallest) {
         Project all = p;
         all.auto_pairs = false;
         all.pairs.clear();
@@ -456,11 +492,14 @@ int main(int argc, char** argv) {
         fs::remove_all(all_cache);
         const RunStats st = RunChild(all_path, all_cache, dir + "/all.json", threads);
         if (st.ok) {
-          PrintQuality("naive all-pairs", Evaluate(p, ReadResultJson(dir + "/all.json"), truth), st);
+          const ProjectResult all_result = ReadResultJson(dir + "/all.json");
+          PrintQuality("naive all-pairs", Evaluate(p, all_result, truth), st);
+          PrintTruePairs(truth, {{"automatic", &auto_result}, {"all-pairs", &all_result}});
           std::printf("  %-22s automatic pairs took %.2fx the naive all-pairs wall time, %.2fx its CPU time\n", "",
                       first.wall_s / st.wall_s, first.cpu_s / st.cpu_s);
         } else {
           std::printf("  naive all-pairs: failed: %s\n", st.error.c_str());
+          PrintTruePairs(truth, {{"automatic", &auto_result}});
         }
       }
     } catch (const std::exception& e) {

@@ -223,6 +223,39 @@ TEST_F(JobsTest, AStationOfAnotherSiteJoinsNothingAndIsNamedWithItsBestCandidate
     EXPECT_EQ(r.stations.at(id).status == StationStatus::kUnregistered, false) << id;
 }
 
+TEST_F(JobsTest, PlanningAfterThePrepareJobsLoadsNoStation) {
+  const Project p = Shuffled();
+  const std::string cache_dir = dir_ + "/cache-prepared";
+  for (const Station& st : p.stations) {
+    Session s(p);
+    s.UseCache(std::make_shared<StationCache>(cache_dir));
+    EXPECT_TRUE(PrepareStationJob(s, s.project().FindStation(st.id), {})) << st.id;
+  }
+  Session s(p);
+  auto cache = std::make_shared<StationCache>(cache_dir);
+  s.UseCache(cache);
+  const JobPlan plan = PlanProject(s, {});
+  EXPECT_FALSE(plan.pairs.empty());
+  // Only the summaries were read: no part computed, one entry a station, and no station held.
+  EXPECT_EQ(cache->stats().misses, 0);
+  EXPECT_EQ(cache->stats().hits, static_cast<int>(p.stations.size()));
+  for (size_t i = 0; i < p.stations.size(); ++i) EXPECT_FALSE(s.Data(static_cast<int>(i)).prepared) << i;
+  // The same plan as planning from the stations themselves.
+  Session fresh(p);
+  const JobPlan direct = PlanProject(fresh, {});
+  ASSERT_EQ(direct.pairs.size(), plan.pairs.size());
+  for (size_t k = 0; k < plan.pairs.size(); ++k) {
+    EXPECT_EQ(plan.pairs[k].target, direct.pairs[k].target);
+    EXPECT_EQ(plan.pairs[k].source, direct.pairs[k].source);
+    EXPECT_EQ(plan.pairs[k].cues, direct.pairs[k].cues);
+  }
+  // Explicit pairs need no summary: none written.
+  Project chain = LoadProject(project_);
+  Session c(chain);
+  c.UseCache(std::make_shared<StationCache>(dir_ + "/cache-chain"));
+  EXPECT_FALSE(PrepareStationJob(c, 0, {}));
+}
+
 TEST(AutoPairOptions, CheckRejectsBadValues) {
   AutoPairOptions o;
   EXPECT_NO_THROW(o.Check());

@@ -97,6 +97,47 @@ TEST(PoseGraph, PairThatDisagreesWithTheRestIsFlaggedNotAveragedIn) {
   }
 }
 
+// A pair off by 0.3 deg and 31 mm is within the fixed limits (1 deg, 5 cm) but far beyond its own
+// uncertainty (5 mm, 1 mrad): flagged, and the loops it closes are inconsistent against what their pairs
+// predict. The same error in a pair that claims a deviation of 5 cm and 20 mrad is within its uncertainty:
+// kept.
+TEST(PoseGraph, APairIsFlaggedBeyondItsOwnUncertaintyNotOnlyBeyondTheFixedLimits) {
+  const auto W = TruePoses();
+  const std::vector<std::pair<int, int>> pairs{{0, 1}, {1, 2}, {2, 3}, {3, 0}, {0, 2}, {1, 3}};
+  auto build = [&](double sigma_scale) {
+    std::mt19937 rng(5);
+    std::vector<PoseGraphEdge> edges;
+    for (auto [t, s] : pairs) edges.push_back(Edge(W, t, s, SmallNoise(rng)));
+    edges[5].target_from_source = edges[5].target_from_source * Pose(0.3, 0, {0.031, 0, 0});
+    edges[5].information /= sigma_scale * sigma_scale;
+    return edges;
+  };
+  {
+    const PoseGraphResult r = OptimizePoseGraph(4, 0, build(1.0));
+    ASSERT_TRUE(r.success) << r.reason;
+    for (int e = 0; e < 6; ++e) EXPECT_EQ(r.edge_excluded[e], e == 5) << "edge " << e;
+    EXPECT_NE(r.edge_reason[5].find("standard deviations of its own uncertainty"), std::string::npos)
+        << r.edge_reason[5];
+    EXPECT_GT(r.edge_sigmas[5], PoseGraphOptions{}.loop_sigmas);
+    for (int e = 0; e < 5; ++e) EXPECT_LT(r.edge_sigmas[e], 3.0) << "edge " << e;
+    int inconsistent = 0;
+    for (const auto& loop : r.loops) {
+      inconsistent += !loop.consistent;
+      EXPECT_GT(loop.translation_tolerance_m, 0.0);
+      EXPECT_LT(loop.translation_tolerance_m, 0.05 * std::sqrt(static_cast<double>(loop.edges.size())));
+    }
+    EXPECT_GE(inconsistent, 1);
+    for (int i = 0; i < 4; ++i)
+      EXPECT_LT((r.world_from_node[i].topRightCorner<3, 1>() - W[i].topRightCorner<3, 1>()).norm(), 0.01) << i;
+  }
+  {
+    const PoseGraphResult r = OptimizePoseGraph(4, 0, build(10.0));
+    ASSERT_TRUE(r.success) << r.reason;
+    for (int e = 0; e < 6; ++e) EXPECT_FALSE(r.edge_excluded[e]) << "edge " << e;
+    EXPECT_LT(r.edge_sigmas[5], PoseGraphOptions{}.loop_sigmas);
+  }
+}
+
 // The project's composition keeps each pair's residual under the adjustment: small for the pairs that
 // agree, the size of the error for the pair flagged and left out; the result JSON carries it.
 TEST(PoseGraph, EachPairsResidualAfterTheAdjustmentIsReported) {
@@ -137,6 +178,8 @@ TEST(PoseGraph, EachPairsResidualAfterTheAdjustmentIsReported) {
     ASSERT_TRUE(back.pairs[k].adjustment);
     EXPECT_EQ(back.pairs[k].adjustment->rotation_deg, result.pairs[k].adjustment->rotation_deg);
     EXPECT_EQ(back.pairs[k].adjustment->translation_m, result.pairs[k].adjustment->translation_m);
+    EXPECT_GE(result.pairs[k].adjustment->sigmas, 0.0);
+    EXPECT_EQ(back.pairs[k].adjustment->sigmas, result.pairs[k].adjustment->sigmas);
   }
   // A pair that did not take part (failed) has none.
   result.pairs[0].ok = false;
