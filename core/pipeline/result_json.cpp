@@ -55,6 +55,11 @@ json PairJson(const PairResult& p) {
                {"iterations", c.iterations},
                {"success", c.success}};
     if (!c.success && !c.reason.empty()) cj["reason"] = c.reason;
+    if (c.success) {
+      // The estimate's predicted deviation (the pose graph's information for a direction kept from it).
+      cj["rotation_sigma_deg"] = c.rotation_sigma_deg;
+      cj["translation_sigma_m"] = c.translation_sigma_m;
+    }
     if (coarse_used && c.success) cj["target_from_source"] = MatJson(c.target_from_source);
     j["coarse"] = cj;
   }
@@ -131,10 +136,13 @@ json PairJson(const PairResult& p) {
       decision.reason = f.reason;
     }
     fj["method"] = ToString(decision.method);
+    if (decision.direction_from_start) fj["direction_from_start"] = true;
     if (p.icp) {
       const IcpResult& ic = *p.icp;
       fj["icp"] = {{"success", ic.success}, {"converged", ic.converged},   {"rmse_m", ic.rmse_m},
                    {"fitness", ic.fitness}, {"iterations", ic.iterations}, {"conditioning", ic.conditioning}};
+      fj["icp"]["direction_conditioning"] =
+          std::vector<double>(ic.direction_conditioning.begin(), ic.direction_conditioning.end());
       if (!ic.success && !ic.reason.empty()) fj["icp"]["reason"] = ic.reason;
     }
     fj["success"] = decision.success;
@@ -308,6 +316,10 @@ PairResult ReadPair(const Reader& rd, const json& j, const std::string& where) {
     if (c.contains("reason")) r.reason = rd.Str(c["reason"], w + ".reason");
     if (c.contains("target_from_source"))
       r.target_from_source = rd.Matrix(c["target_from_source"], w + ".target_from_source");
+    if (c.contains("rotation_sigma_deg"))
+      r.rotation_sigma_deg = rd.Num(c["rotation_sigma_deg"], w + ".rotation_sigma_deg");
+    if (c.contains("translation_sigma_m"))
+      r.translation_sigma_m = rd.Num(c["translation_sigma_m"], w + ".translation_sigma_m");
     p.coarse = r;
   }
   if (j.contains("plane_coarse")) {
@@ -372,6 +384,12 @@ PairResult ReadPair(const Reader& rd, const json& j, const std::string& where) {
       ic.fitness = rd.Num(rd.Need(ij, "fitness", wi), wi + ".fitness");
       ic.iterations = rd.Int(rd.Need(ij, "iterations", wi), wi + ".iterations");
       ic.conditioning = rd.Num(rd.Need(ij, "conditioning", wi), wi + ".conditioning");
+      if (ij.contains("direction_conditioning")) {
+        const json& dc = ij["direction_conditioning"];
+        if (!dc.is_array() || dc.size() != 6) rd.Fail(wi + ".direction_conditioning", "expected 6 numbers");
+        for (int k = 0; k < 6; ++k)
+          ic.direction_conditioning[k] = rd.Num(dc[k], wi + ".direction_conditioning[" + std::to_string(k) + "]");
+      }
       if (ij.contains("reason")) ic.reason = rd.Str(ij["reason"], wi + ".reason");
       p.icp = ic;
     }
@@ -379,6 +397,8 @@ PairResult ReadPair(const Reader& rd, const json& j, const std::string& where) {
     if (f.contains("method")) decision.method = rd.Enum<FineMethod>(f["method"], w + ".method");
     decision.success = f.contains("success") ? rd.Bool(f["success"], w + ".success") : p.ok;
     if (f.contains("reason")) decision.reason = rd.Str(f["reason"], w + ".reason");
+    if (f.contains("direction_from_start"))
+      decision.direction_from_start = rd.Bool(f["direction_from_start"], w + ".direction_from_start");
     if (p.ok) decision.target_from_source = p.target_from_source;
     r.success = f.contains("planes_success") ? rd.Bool(f["planes_success"], w + ".planes_success") : decision.success;
     r.reason = f.contains("planes_reason") ? rd.Str(f["planes_reason"], w + ".planes_reason") : decision.reason;

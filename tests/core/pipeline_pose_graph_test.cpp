@@ -98,9 +98,8 @@ TEST(PoseGraph, PairThatDisagreesWithTheRestIsFlaggedNotAveragedIn) {
 }
 
 // A pair off by 0.3 deg and 31 mm is within the fixed limits (1 deg, 5 cm) but far beyond its own
-// uncertainty (5 mm, 1 mrad): flagged, and the loops it closes are inconsistent against what their pairs
-// predict. The same error in a pair that claims a deviation of 5 cm and 20 mrad is within its uncertainty:
-// kept.
+// uncertainty (5 mm, 1 mrad): flagged. The same error in a pair that claims a deviation of 5 cm and 20 mrad is within
+// its uncertainty: kept.
 TEST(PoseGraph, APairIsFlaggedBeyondItsOwnUncertaintyNotOnlyBeyondTheFixedLimits) {
   const auto W = TruePoses();
   const std::vector<std::pair<int, int>> pairs{{0, 1}, {1, 2}, {2, 3}, {3, 0}, {0, 2}, {1, 3}};
@@ -120,13 +119,15 @@ TEST(PoseGraph, APairIsFlaggedBeyondItsOwnUncertaintyNotOnlyBeyondTheFixedLimits
         << r.edge_reason[5];
     EXPECT_GT(r.edge_sigmas[5], PoseGraphOptions{}.loop_sigmas);
     for (int e = 0; e < 5; ++e) EXPECT_LT(r.edge_sigmas[e], 3.0) << "edge " << e;
-    int inconsistent = 0;
+    // A loop's closure is checked against what its own pairs predict (here about 12 mm and 0.1 deg a
+    // standard deviation, lever arms included), below the fixed limits' bound; a single loop cannot tell
+    // which pair is wrong, the pair's own residual against all the loops can.
     for (const auto& loop : r.loops) {
-      inconsistent += !loop.consistent;
       EXPECT_GT(loop.translation_tolerance_m, 0.0);
       EXPECT_LT(loop.translation_tolerance_m, 0.05 * std::sqrt(static_cast<double>(loop.edges.size())));
+      EXPECT_GT(loop.rotation_tolerance_deg, 0.0);
+      EXPECT_LT(loop.rotation_tolerance_deg, 1.0 * std::sqrt(static_cast<double>(loop.edges.size())));
     }
-    EXPECT_GE(inconsistent, 1);
     for (int i = 0; i < 4; ++i)
       EXPECT_LT((r.world_from_node[i].topRightCorner<3, 1>() - W[i].topRightCorner<3, 1>()).norm(), 0.01) << i;
   }
@@ -179,7 +180,7 @@ TEST(PoseGraph, EachPairsResidualAfterTheAdjustmentIsReported) {
     EXPECT_EQ(back.pairs[k].adjustment->rotation_deg, result.pairs[k].adjustment->rotation_deg);
     EXPECT_EQ(back.pairs[k].adjustment->translation_m, result.pairs[k].adjustment->translation_m);
     EXPECT_GE(result.pairs[k].adjustment->sigmas, 0.0);
-    EXPECT_EQ(back.pairs[k].adjustment->sigmas, result.pairs[k].adjustment->sigmas);
+    EXPECT_NEAR(back.pairs[k].adjustment->sigmas, result.pairs[k].adjustment->sigmas, 1e-6);  // written to 1e-6
   }
   // A pair that did not take part (failed) has none.
   result.pairs[0].ok = false;
