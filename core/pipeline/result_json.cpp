@@ -55,6 +55,11 @@ json PairJson(const PairResult& p) {
                {"iterations", c.iterations},
                {"success", c.success}};
     if (!c.success && !c.reason.empty()) cj["reason"] = c.reason;
+    if (c.success) {
+      // The estimate's predicted deviation (the pose graph's information for a direction kept from it).
+      cj["rotation_sigma_deg"] = c.rotation_sigma_deg;
+      cj["translation_sigma_m"] = c.translation_sigma_m;
+    }
     if (coarse_used && c.success) cj["target_from_source"] = MatJson(c.target_from_source);
     j["coarse"] = cj;
   }
@@ -131,10 +136,13 @@ json PairJson(const PairResult& p) {
       decision.reason = f.reason;
     }
     fj["method"] = ToString(decision.method);
+    if (decision.direction_from_start) fj["direction_from_start"] = true;
     if (p.icp) {
       const IcpResult& ic = *p.icp;
       fj["icp"] = {{"success", ic.success}, {"converged", ic.converged},   {"rmse_m", ic.rmse_m},
                    {"fitness", ic.fitness}, {"iterations", ic.iterations}, {"conditioning", ic.conditioning}};
+      fj["icp"]["direction_conditioning"] =
+          std::vector<double>(ic.direction_conditioning.begin(), ic.direction_conditioning.end());
       if (!ic.success && !ic.reason.empty()) fj["icp"]["reason"] = ic.reason;
     }
     fj["success"] = decision.success;
@@ -198,9 +206,13 @@ json PairJson(const PairResult& p) {
     j["steps"] = steps;
   }
   if (p.flagged) j["flagged"] = true;
-  if (p.adjustment)
+  if (p.adjustment) {
     j["adjustment"] = {{"rotation_residual_deg", p.adjustment->rotation_deg},
                        {"translation_residual_m", p.adjustment->translation_m}};
+    // To a millionth: a tree pair's zero residual is rounding noise of its transform's last bits, which a
+    // pair read back from a result file does not reproduce.
+    if (p.adjustment->sigmas >= 0) j["adjustment"]["sigmas"] = std::round(p.adjustment->sigmas * 1e6) / 1e6;
+  }
   j["seconds"] = p.seconds;
   return j;
 }
@@ -304,6 +316,10 @@ PairResult ReadPair(const Reader& rd, const json& j, const std::string& where) {
     if (c.contains("reason")) r.reason = rd.Str(c["reason"], w + ".reason");
     if (c.contains("target_from_source"))
       r.target_from_source = rd.Matrix(c["target_from_source"], w + ".target_from_source");
+    if (c.contains("rotation_sigma_deg"))
+      r.rotation_sigma_deg = rd.Num(c["rotation_sigma_deg"], w + ".rotation_sigma_deg");
+    if (c.contains("translation_sigma_m"))
+      r.translation_sigma_m = rd.Num(c["translation_sigma_m"], w + ".translation_sigma_m");
     p.coarse = r;
   }
   if (j.contains("plane_coarse")) {
@@ -368,6 +384,12 @@ PairResult ReadPair(const Reader& rd, const json& j, const std::string& where) {
       ic.fitness = rd.Num(rd.Need(ij, "fitness", wi), wi + ".fitness");
       ic.iterations = rd.Int(rd.Need(ij, "iterations", wi), wi + ".iterations");
       ic.conditioning = rd.Num(rd.Need(ij, "conditioning", wi), wi + ".conditioning");
+      if (ij.contains("direction_conditioning")) {
+        const json& dc = ij["direction_conditioning"];
+        if (!dc.is_array() || dc.size() != 6) rd.Fail(wi + ".direction_conditioning", "expected 6 numbers");
+        for (int k = 0; k < 6; ++k)
+          ic.direction_conditioning[k] = rd.Num(dc[k], wi + ".direction_conditioning[" + std::to_string(k) + "]");
+      }
       if (ij.contains("reason")) ic.reason = rd.Str(ij["reason"], wi + ".reason");
       p.icp = ic;
     }
@@ -375,6 +397,8 @@ PairResult ReadPair(const Reader& rd, const json& j, const std::string& where) {
     if (f.contains("method")) decision.method = rd.Enum<FineMethod>(f["method"], w + ".method");
     decision.success = f.contains("success") ? rd.Bool(f["success"], w + ".success") : p.ok;
     if (f.contains("reason")) decision.reason = rd.Str(f["reason"], w + ".reason");
+    if (f.contains("direction_from_start"))
+      decision.direction_from_start = rd.Bool(f["direction_from_start"], w + ".direction_from_start");
     if (p.ok) decision.target_from_source = p.target_from_source;
     r.success = f.contains("planes_success") ? rd.Bool(f["planes_success"], w + ".planes_success") : decision.success;
     r.reason = f.contains("planes_reason") ? rd.Str(f["planes_reason"], w + ".planes_reason") : decision.reason;
@@ -480,6 +504,7 @@ PairResult ReadPair(const Reader& rd, const json& j, const std::string& where) {
     PairResult::Residual r;
     r.rotation_deg = rd.Num(rd.Need(a, "rotation_residual_deg", wa), wa + ".rotation_residual_deg");
     r.translation_m = rd.Num(rd.Need(a, "translation_residual_m", wa), wa + ".translation_residual_m");
+    if (a.contains("sigmas")) r.sigmas = rd.Num(a["sigmas"], wa + ".sigmas");
     p.adjustment = r;
   }
   if (j.contains("seconds")) p.seconds = rd.Num(j["seconds"], where + ".seconds");
@@ -539,6 +564,10 @@ std::string ResultToJson(const ProjectResult& result) {
                        {"rotation_error_after_deg", l.rotation_error_after_deg},
                        {"translation_error_after_m", l.translation_error_after_m},
                        {"consistent", l.consistent}});
+      if (l.rotation_tolerance_deg > 0 || l.translation_tolerance_m > 0) {
+        loops.back()["rotation_tolerance_deg"] = l.rotation_tolerance_deg;
+        loops.back()["translation_tolerance_m"] = l.translation_tolerance_m;
+      }
     }
     j["loops"] = loops;
   }
@@ -627,6 +656,10 @@ ProjectResult ParseResultJson(const std::string& text, const std::string& path) 
       l.rotation_error_after_deg = rd.Num(rd.Need(loops[i], "rotation_error_after_deg", w), w);
       l.translation_error_after_m = rd.Num(rd.Need(loops[i], "translation_error_after_m", w), w);
       l.consistent = rd.Bool(rd.Need(loops[i], "consistent", w), w + ".consistent");
+      if (loops[i].contains("rotation_tolerance_deg"))
+        l.rotation_tolerance_deg = rd.Num(loops[i]["rotation_tolerance_deg"], w + ".rotation_tolerance_deg");
+      if (loops[i].contains("translation_tolerance_m"))
+        l.translation_tolerance_m = rd.Num(loops[i]["translation_tolerance_m"], w + ".translation_tolerance_m");
       r.loops.push_back(l);
     }
   }
