@@ -309,20 +309,22 @@ Station ParseStation(const Reader& r, const json& j, const Project& p, const std
                                                  key + ".ground_truth.world_from_station");
   }
   if (const json* rn = Reader::Find(j, "range_noise")) {
-    // The scanner's specified range noise: sigma(r) = sigma_m + per_m * r.
+    // The scanner's specified range noise: sigma(r) = sigma_m + per_m * r + per_m2 * r^2 (per_m2: a
+    // triangulating depth camera, whose noise grows with the square of the depth).
     const std::string k = key + ".range_noise";
     r.Object(*rn, k);
     RangeNoise n;
     n.sigma_m = r.Number(r.Required(*rn, "sigma_m", k), k + ".sigma_m");
     if (const json* pm = Reader::Find(*rn, "per_m")) n.per_m = r.Number(*pm, k + ".per_m");
+    if (const json* pm2 = Reader::Find(*rn, "per_m2")) n.per_m2 = r.Number(*pm2, k + ".per_m2");
     if (const json* fp = Reader::Find(*rn, "footprint_rad")) {
       n.footprint_rad = r.Number(*fp, k + ".footprint_rad");
       if (n.footprint_rad < 0 || n.footprint_rad > 0.05) r.Fail(k, "footprint_rad must be between 0 and 0.05");
     }
-    if (n.sigma_m < 0 || n.per_m < 0) r.Fail(k, "sigma_m and per_m must be >= 0");
-    if (!(n.sigma_m + n.per_m > 0)) r.Fail(k, "sigma_m and per_m must not both be 0");
-    if (n.sigma_m > 1 || n.per_m > 0.1)
-      r.Fail(k, "sigma_m above 1 m or per_m above 0.1 is not a scanner's range noise");
+    if (n.sigma_m < 0 || n.per_m < 0 || n.per_m2 < 0) r.Fail(k, "sigma_m, per_m and per_m2 must be >= 0");
+    if (!(n.sigma_m + n.per_m + n.per_m2 > 0)) r.Fail(k, "sigma_m, per_m and per_m2 must not all be 0");
+    if (n.sigma_m > 1 || n.per_m > 0.1 || n.per_m2 > 0.1)
+      r.Fail(k, "sigma_m above 1 m, or per_m or per_m2 above 0.1, is not a scanner's range noise");
     n.source = "specification";
     s.range_noise = n;
   }
@@ -528,6 +530,7 @@ std::string ProjectToJson(const Project& p) {
     }
     if (s.range_noise) {
       sj["range_noise"] = {{"sigma_m", s.range_noise->sigma_m}, {"per_m", s.range_noise->per_m}};
+      if (s.range_noise->per_m2 > 0) sj["range_noise"]["per_m2"] = s.range_noise->per_m2;
       if (s.range_noise->footprint_rad > 0) sj["range_noise"]["footprint_rad"] = s.range_noise->footprint_rad;
     }
     stations.push_back(sj);

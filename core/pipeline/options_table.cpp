@@ -177,6 +177,8 @@ std::vector<Row> BuildTable() {
   t.Add("default_range_noise.sigma_m", rn, &RangeNoise::sigma_m,
         "a station's range noise at zero range when the project gives none and its planes are too few (metres)");
   t.Add("default_range_noise.per_m", rn, &RangeNoise::per_m, "... and its growth per metre of range");
+  t.Add("default_range_noise.per_m2", rn, &RangeNoise::per_m2,
+        "... and its growth with the square of the range (a triangulating depth camera)");
   t.Add("default_range_noise.footprint_rad", rn, &RangeNoise::footprint_rad,
         "... and the beam footprint's spread on inclined surfaces (radians; 0: unknown)");
 
@@ -261,7 +263,8 @@ std::vector<Row> BuildTable() {
   t.Add("fine.icp.max_distance_end_m", icp, &IcpOptions::max_distance_end_m, "it shrinks down to this (metres)");
   t.Add("fine.icp.distance_shrink", icp, &IcpOptions::distance_shrink, "factor of that shrinking per iteration");
   t.Add("fine.icp.trim_fraction", icp, &IcpOptions::trim_fraction, "closest fraction of the correspondences kept");
-  t.Add("fine.icp.max_iterations", icp, &IcpOptions::max_iterations, "most iterations");
+  t.Add("fine.icp.max_iterations", icp, &IcpOptions::max_iterations,
+        "iterations of the approach; an ICP whose steps still shrink continues, up to five times as many");
   t.Add("fine.icp.convergence_rotation_deg", icp, &IcpOptions::convergence_rotation_deg,
         "converged when a step rotates less than this (degrees) ...");
   t.Add("fine.icp.convergence_translation_m", icp, &IcpOptions::convergence_translation_m,

@@ -584,10 +584,11 @@ std::string ReportHtml(const Session& session, const ProjectResult& result, cons
       h << "<h3>Free space and changes of the site</h3><p class='note'>Points of either station standing where the "
            "other's scanner saw through, beyond "
         << F(options.free_space.k_sigma, 1) << " sigma of both scanners' range noise (" << Esc(p.target) << ": "
-        << F(fs.target_noise.sigma_m * 1000, 2) << " mm + " << F(fs.target_noise.per_m * 1000, 3) << " mm/m, "
-        << Esc(fs.target_noise.source) << "; " << Esc(p.source) << ": " << F(fs.source_noise.sigma_m * 1000, 2)
-        << " mm + " << F(fs.source_noise.per_m * 1000, 3) << " mm/m, " << Esc(fs.source_noise.source) << "). "
-        << fs.tested << " points tested, " << fs.hidden << " hidden behind the other's surfaces, " << fs.untestable
+        << F(fs.target_noise.sigma_m * 1000, 2) << " mm + " << F(fs.target_noise.per_m * 1000, 3) << " mm/m + "
+        << F(fs.target_noise.per_m2 * 1000, 3) << " mm/m², " << Esc(fs.target_noise.source) << "; " << Esc(p.source)
+        << ": " << F(fs.source_noise.sigma_m * 1000, 2) << " mm + " << F(fs.source_noise.per_m * 1000, 3) << " mm/m + "
+        << F(fs.source_noise.per_m2 * 1000, 3) << " mm/m², " << Esc(fs.source_noise.source) << "). " << fs.tested
+        << " points tested, " << fs.hidden << " hidden behind the other's surfaces, " << fs.untestable
         << " at depth edges or grazing; " << fs.violations << " in free space, " << fs.in_changes
         << " of them in compact objects (changes); spread " << F(100 * fs.spread, 2) << "% against "
         << F(100 * fs.predicted, 2) << "% from the noise alone.</p>";

@@ -168,7 +168,11 @@ json PairJson(const PairResult& p) {
   if (p.free_space) {
     const FreeSpaceResult& f = *p.free_space;
     auto noise = [](const RangeNoise& n) {
-      return json{{"sigma_m", n.sigma_m}, {"per_m", n.per_m}, {"footprint_rad", n.footprint_rad}, {"source", n.source}};
+      return json{{"sigma_m", n.sigma_m},
+                  {"per_m", n.per_m},
+                  {"per_m2", n.per_m2},
+                  {"footprint_rad", n.footprint_rad},
+                  {"source", n.source}};
     };
     json changes = json::array();
     for (const ChangeCluster& c : f.changes) {
@@ -434,6 +438,7 @@ PairResult ReadPair(const Reader& rd, const json& j, const std::string& where) {
       RangeNoise n;
       n.sigma_m = rd.Num(rd.Need(f[key], "sigma_m", wn), wn + ".sigma_m");
       n.per_m = rd.Num(rd.Need(f[key], "per_m", wn), wn + ".per_m");
+      if (f[key].contains("per_m2")) n.per_m2 = rd.Num(f[key]["per_m2"], wn + ".per_m2");
       if (f[key].contains("footprint_rad")) n.footprint_rad = rd.Num(f[key]["footprint_rad"], wn + ".footprint_rad");
       if (f[key].contains("source")) n.source = rd.Str(f[key]["source"], wn + ".source");
       (std::string(key) == "target_noise" ? r.target_noise : r.source_noise) = n;

@@ -409,8 +409,8 @@ RangeNoise PoseUncertainty(const PairResult& r, const PipelineOptions& options) 
 }
 
 std::string DescribeNoise(const RangeNoise& n) {
-  return Fixed(1000 * n.sigma_m, 2) + " mm + " + Fixed(1000 * n.per_m, 3) + " mm/m, footprint " +
-         Fixed(1000 * n.footprint_rad, 2) + " mrad (" + n.source + ")";
+  return Fixed(1000 * n.sigma_m, 2) + " mm + " + Fixed(1000 * n.per_m, 3) + " mm/m + " + Fixed(1000 * n.per_m2, 3) +
+         " mm/m2, footprint " + Fixed(1000 * n.footprint_rad, 2) + " mrad (" + n.source + ")";
 }
 
 std::string DescribeIcp(const IcpResult& ic) {
@@ -418,7 +418,9 @@ std::string DescribeIcp(const IcpResult& ic) {
   os.precision(3);
   os << "conditioning " << ic.conditioning << " (weakest: " << ic.weakest_direction << "), residual " << ic.rmse_m
      << " m, overlap " << ic.fitness << ", " << ic.iterations << " iterations";
-  if (ic.slow_convergence) os << " (converging slowly: " << ic.remaining_m << " m more to come, below the noise)";
+  if (ic.slow_convergence)
+    os << " (its last steps no longer shrink fast: at most " << ic.remaining_m
+       << " m more to come or wandered over the last ten, below the noise)";
   return os.str();
 }
 
@@ -632,7 +634,7 @@ void PipelineOptions::Check() const {
     throw InputError("pipeline: max_free_space_conflict must be in [0, 1]");
   free_space.Check();
   if (!default_range_noise.Valid())
-    throw InputError("pipeline: default_range_noise must have sigma_m, per_m >= 0, not both 0");
+    throw InputError("pipeline: default_range_noise must have sigma_m, per_m, per_m2 >= 0, not all 0");
   if (threads < 0) throw InputError("pipeline: threads must be >= 0 (0 = all cores)");
   if (!(icp_refine_voxel_m > 0) || !std::isfinite(icp_refine_voxel_m))
     throw InputError("pipeline: fine.icp.refine_voxel_m must be > 0");

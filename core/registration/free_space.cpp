@@ -1,6 +1,7 @@
 // The free-space test from a sensor model (see free_space.h).
 #include "core/registration/free_space.h"
 
+#include <Eigen/Dense>
 #include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
 #include <algorithm>
@@ -150,31 +151,40 @@ RangeNoise EstimateRangeNoise(const Cloud& cloud, const Eigen::Vector3d& origin,
     bs.push_back(1.4826 * Median(a));
     bw.push_back(static_cast<double>(hi - lo));
   }
-  // Weighted least squares sigma = a + b r, both >= 0.
-  double sw = 0, sr = 0, ss = 0, srr = 0, srs = 0;
-  for (size_t b = 0; b < br.size(); ++b) {
-    sw += bw[b];
-    sr += bw[b] * br[b];
-    ss += bw[b] * bs[b];
-    srr += bw[b] * br[b] * br[b];
-    srs += bw[b] * br[b] * bs[b];
-  }
+  // Weighted least squares sigma = a + b r + c r^2 with every term >= 0: a time-of-flight or phase scanner's
+  // noise grows about linearly with range, a triangulating depth camera's with its square (the disparity's
+  // error spreads over z^2 / (focal length x baseline)); the data choose. Every subset of the three terms is
+  // solved and the best fit whose coefficients are all >= 0 is kept (the non-negative least squares optimum).
   RangeNoise n;
-  const double det = sw * srr - sr * sr;
-  double a = ss / sw, slope = 0;
-  if (det > 1e-12 * sw * srr) {
-    slope = (sw * srs - sr * ss) / det;
-    a = (ss - slope * sr) / sw;
+  {
+    double best_cost = std::numeric_limits<double>::infinity();
+    Eigen::Vector3d best = Eigen::Vector3d::Zero();
+    for (int mask = 1; mask < 8; ++mask) {
+      std::vector<int> terms;
+      for (int t = 0; t < 3; ++t)
+        if (mask & (1 << t)) terms.push_back(t);
+      if (terms.size() > br.size()) continue;
+      Eigen::MatrixXd A(br.size(), terms.size());
+      Eigen::VectorXd y(br.size());
+      for (size_t b = 0; b < br.size(); ++b) {
+        const double w = std::sqrt(bw[b]);
+        for (size_t t = 0; t < terms.size(); ++t) A(b, t) = w * std::pow(br[b], terms[t]);
+        y(b) = w * bs[b];
+      }
+      const Eigen::VectorXd x = A.colPivHouseholderQr().solve(y);
+      if (!x.allFinite() || (x.array() < 0).any()) continue;
+      const double cost = (A * x - y).squaredNorm();
+      // A term adds to the fit only when it lowers the residual: ties keep the fewer terms (lower mask first).
+      if (cost < best_cost * (1 - 1e-9)) {
+        best_cost = cost;
+        best.setZero();
+        for (size_t t = 0; t < terms.size(); ++t) best(terms[t]) = x(t);
+      }
+    }
+    n.sigma_m = best(0);
+    n.per_m = best(1);
+    n.per_m2 = best(2);
   }
-  if (slope < 0) {
-    slope = 0;
-    a = ss / sw;
-  } else if (a < 0) {
-    a = 0;
-    slope = srr > 0 ? srs / srr : 0;
-  }
-  n.sigma_m = a;
-  n.per_m = slope;
   if (!n.Valid()) {
     n = fallback;
     n.source = "default (plane residuals are zero)";

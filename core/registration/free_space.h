@@ -6,7 +6,7 @@
 // (vehicles move, people walk, materials arrive): then some points stand in the other's free space for
 // honest reasons, gathered into compact objects. The test tells the two apart and reports the objects.
 //
-// - Range noise per station, sigma(r) = sigma_m + per_m r: the scanner's specification when the project
+// - Range noise per station, sigma(r) = sigma_m + per_m r + per_m2 r^2: the scanner's specification when the project
 //   gives one, else estimated from the station's plane residuals against range (EstimateRangeNoise).
 // - The view: a spherical range image of the nearest range per direction, its bin size set from the
 //   cloud's own angular spacing. A point is compared with the nearest range over its bin and the eight
@@ -33,8 +33,8 @@ namespace stationreg {
 
 // Range noise from the station's planes: residuals of their inliers against their local median (a small
 // patch of the plane, so the flatness of a built surface is not taken for noise), robust spread per range
-// band, fitted with sigma_m + per_m r. Falls back to `fallback` (source says so) when the planes give too
-// few points.
+// band, fitted with sigma_m + per_m r + per_m2 r^2, each term >= 0 (non-negative least squares). Falls back to
+// `fallback` (source says so) when the planes give too few points.
 RangeNoise EstimateRangeNoise(const Cloud& cloud, const Eigen::Vector3d& origin, const std::vector<Plane>& planes,
                               const RangeNoise& fallback);
 

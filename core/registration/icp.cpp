@@ -213,11 +213,33 @@ IcpResult PointToPlaneIcp(const Cloud& target, const Cloud& source, const Mat4& 
   // Step sizes at the final distance, in metres of motion at the surface (rotation times the radius of
   // gyration, plus translation).
   std::vector<double> steps;
+  std::vector<Mat4> poses;  // the pose after each of those steps
   double last_rmse = 0;
   int last_n = 0;
-  for (int it = 0; it < options.max_iterations; ++it) {
+  // The steps' ratio over the last few at the final distance (1 when too few): below 1 the motion decays
+  // geometrically, and last step x q / (1 - q) is what is still to come.
+  const auto decay = [&]() {
+    if (steps.size() < 4) return 1.0;
+    const size_t m = std::min<size_t>(5, steps.size() - 1);
+    const double last = steps.back(), before = steps[steps.size() - 1 - m];
+    return before > 0 ? std::pow(last / before, 1.0 / m) : 1.0;
+  };
+  // max_iterations bounds the approach; past it, an ICP whose steps still shrink geometrically keeps going
+  // (up to kExtension times as many iterations in all), so that convergence is judged by the size of its
+  // steps against the data's precision and not by the count. A step that stops shrinking ends it.
+  constexpr int kExtension = 5;
+  constexpr size_t kWander = 10;  // steps over which a wandering estimate's net motion is measured
+  const int hard_limit = kExtension * options.max_iterations;
+  for (int it = 0; it < hard_limit; ++it) {
+    if (it >= options.max_iterations) {
+      // At the end of the approach, a decay that leaves less motion to come than the noise is convergence
+      // already; otherwise only a decay that goes on is followed.
+      const double q = decay();
+      if (!(q < 1)) break;
+      if (steps.back() * q / (1 - q) < std::max(last_rmse, res.surface_sigma_m)) break;
+    }
     CheckCancel(job);
-    ReportProgress(job, 0.2 + 0.7 * it / options.max_iterations, "ICP");
+    ReportProgress(job, 0.2 + 0.7 * std::min(1.0, static_cast<double>(it) / hard_limit), "ICP");
     collect(T, d, grid, true);
     res.iterations = it + 1;
     if (corr.size() < 6) {
@@ -252,6 +274,7 @@ IcpResult PointToPlaneIcp(const Cloud& target, const Cloud& source, const Mat4& 
       // square root of the correspondences (the pose's statistical precision), or the fixed floors.
       const double motion = delta.head<3>().norm() + delta.tail<3>().norm();
       steps.push_back(motion);
+      poses.push_back(T);
       const bool below_floor = w.norm() * 180.0 / M_PI < options.convergence_rotation_deg &&
                                delta.tail<3>().norm() < options.convergence_translation_m;
       if (below_floor || motion < last_rmse / std::sqrt(std::max(1, last_n))) {
@@ -269,14 +292,31 @@ IcpResult PointToPlaneIcp(const Cloud& target, const Cloud& source, const Mat4& 
   // Out of iterations: a slow but true convergence (steps shrinking geometrically) is accepted when the
   // motion still to come (last step x q / (1 - q), q the steps' ratio over the last few) is below the noise.
   if (!res.converged && steps.size() >= 4) {
-    const size_t m = std::min<size_t>(5, steps.size() - 1);
-    const double last = steps.back(), before = steps[steps.size() - 1 - m];
-    const double q = before > 0 ? std::pow(last / before, 1.0 / m) : 1.0;
+    const double last = steps.back(), q = decay();
     res.last_step_m = last;
     res.remaining_m = q < 1 ? last * q / (1 - q) : std::numeric_limits<double>::infinity();
-    if (res.remaining_m < std::max(last_rmse, res.surface_sigma_m)) {
+    const double noise = std::max(last_rmse, res.surface_sigma_m);
+    if (res.remaining_m < noise) {
       res.converged = true;
       res.slow_convergence = true;
+    } else if (poses.size() > kWander) {
+      // Steps that no longer shrink but cancel out: the discrete correspondences make the estimate wander
+      // about its optimum. Over the last kWander steps the net motion of the surface (the source centroid's
+      // displacement plus the rotation at the radius of gyration) is then well below the path the steps
+      // walked (a drift walks straight: its net motion is its path). Converged within the noise when that net
+      // motion is below the noise and under half the path.
+      const Mat4& T0 = poses[poses.size() - 1 - kWander];
+      const Mat3 dR = T.topLeftCorner<3, 3>() * T0.topLeftCorner<3, 3>().transpose();
+      const Vec3 c0 = T0.topLeftCorner<3, 3>() * sc + T0.topRightCorner<3, 1>(),
+                 c1 = T.topLeftCorner<3, 3>() * sc + T.topRightCorner<3, 1>();
+      const double net = Eigen::AngleAxisd(dR).angle() * gyr + (c1 - c0).norm();
+      double path = 0;
+      for (size_t k = steps.size() - kWander; k < steps.size(); ++k) path += steps[k];
+      if (net < noise && net < 0.5 * path) {
+        res.converged = true;
+        res.slow_convergence = true;
+        res.remaining_m = net;
+      }
     }
   } else if (!steps.empty()) {
     res.last_step_m = steps.back();

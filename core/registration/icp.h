@@ -24,6 +24,8 @@ struct IcpOptions {
   double max_distance_end_m = 0.02;    // it shrinks by distance_shrink per iteration down to this
   double distance_shrink = 0.8;
   double trim_fraction = 0.9;  // of the correspondences within the distance, the closest fraction is kept
+  // Iterations of the approach; past them an ICP whose steps still shrink geometrically continues (up to five
+  // times as many in all) until its steps are below the data's precision.
   int max_iterations = 40;
   // Converged when, at the final distance, a step moves the surface less than the data resolve (the
   // residual over the square root of the correspondences), or less than these floors. When the iterations
