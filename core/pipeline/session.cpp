@@ -391,15 +391,47 @@ RangeNoise RangeNoiseOf(const Station& st, const StationData& d, const PipelineO
   return EstimateRangeNoise(st.cloud, d.origin, d.planes, options.default_range_noise);
 }
 
-// The pose's own uncertainty for the free-space test: the fine stage's residual, or for a coarse-only result
-// the accuracy a coarse step promises (5 deg and 0.25 m, as the pose graph takes it for stage coarse), both
-// as k-sigma bounds.
-RangeNoise PoseUncertainty(const PairResult& r, const PipelineOptions& options) {
+// The pose's own uncertainty for the free-space test, as a displacement growing with a point's range from its
+// scanner (1 sigma; the test takes k_sigma of it). It must never grow with a poor fit, or a wrong pose would
+// loosen the test that is to catch it:
+// - by the whole-cloud ICP: its standard errors from the measured surface noise over the constraint in each
+//   direction (IcpResult::pose_sigma_*); a point at range r from its scanner lies within r + |origin - centre|
+//   of the rotation centre, so it moves by at most sigma_t + sigma_rot (|origin - centre| + r);
+// - by the planes alone: their residual, but at most the used planes' own scatter about their fits (noise and
+//   the surfaces' roughness, not the pose's misfit);
+// - a coarse-only result: the accuracy a coarse step promises (5 deg and 0.25 m, as the pose graph takes it
+//   for stage coarse), as k-sigma bounds.
+RangeNoise PoseUncertainty(const PairResult& r, const StationData& dt, const StationData& ds, const Mat4& pose,
+                           const PipelineOptions& options) {
   RangeNoise p;
   p.source = "pose";
   if (r.FineOk()) {
     const bool by_icp = r.fine_decision->method != FineMethod::kPlanes && r.icp;
-    p.sigma_m = by_icp ? r.icp->rmse_m : (r.fine ? r.fine->rmse_m : 0.0);
+    if (by_icp) {
+      const IcpResult& ic = *r.icp;
+      const Vec3 os = pose.topLeftCorner<3, 3>() * ds.origin + pose.topRightCorner<3, 1>();
+      const double offset = std::max((dt.origin - ic.rotation_centre).norm(), (os - ic.rotation_centre).norm());
+      p.sigma_m = ic.pose_sigma_translation_m + ic.pose_sigma_rotation_rad * offset;
+      p.per_m = ic.pose_sigma_rotation_rad;
+      return p;
+    }
+    double scatter2 = 0;
+    int used = 0;
+    if (r.fine) {
+      const auto rms_of = [](const std::vector<Plane>& planes, int id) {
+        for (const Plane& pl : planes)
+          if (pl.id == id) return pl.rms_m;
+        return 0.0;
+      };
+      for (const PlanePair& pp : r.fine->plane_pairs) {
+        if (!pp.used) continue;
+        const double a = rms_of(dt.planes, pp.target_plane), b = rms_of(ds.planes, pp.source_plane);
+        scatter2 += a * a + b * b;
+        ++used;
+      }
+    }
+    const double scatter = used ? std::sqrt(scatter2 / used) : 0.0;
+    p.sigma_m = std::min(r.fine ? r.fine->rmse_m : 0.0, scatter);
     return p;
   }
   const double k = options.free_space.k_sigma;
@@ -417,7 +449,9 @@ std::string DescribeIcp(const IcpResult& ic) {
   std::ostringstream os;
   os.precision(3);
   os << "conditioning " << ic.conditioning << " (weakest: " << ic.weakest_direction << "), residual " << ic.rmse_m
-     << " m, overlap " << ic.fitness << ", " << ic.iterations << " iterations";
+     << " m, overlap " << ic.fitness << ", " << ic.iterations << " iterations, pose standard error "
+     << ic.pose_sigma_translation_m << " m and " << ic.pose_sigma_rotation_rad * 180 / M_PI
+     << " deg, slide along the weakest direction " << ic.weakest_slide_m << " m";
   if (ic.slow_convergence)
     os << " (its last steps no longer shrink fast: at most " << ic.remaining_m
        << " m more to come or wandered over the last ten, below the noise)";
@@ -888,7 +922,7 @@ PairResult Session::RegisterPairImpl(const std::string& target, const std::strin
       }
     }
     r.free_space = FreeSpaceTest(*impl_->View(ti), T.cloud, target, *impl_->View(si), S.cloud, source, result_T,
-                                 PoseUncertainty(r, options), options.free_space);
+                                 PoseUncertainty(r, dt, ds, result_T, options), options.free_space);
     r.free_space_conflict = r.free_space->conflict;
   }
   const FreeSpaceResult& fs = *r.free_space;

@@ -74,6 +74,19 @@ struct IcpResult {
   // the noise.
   double last_step_m = 0, remaining_m = 0;
   bool slow_convergence = false;
+  // The pose's standard errors from the measured noise (point sigma: both clouds' surface noise, never the
+  // residual, so a poor fit does not make them larger) over the constraint the correspondences give in each
+  // direction (the inverse of the unnormalised 6x6 normal matrix): the largest translation error at
+  // rotation_centre (target frame, the source sample's centroid) and the largest rotation error about it.
+  // A point at distance rho from the centre moves by about pose_sigma_translation_m + pose_sigma_rotation_rad
+  // * rho. Infinite when a direction is free.
+  double pose_sigma_translation_m = 0, pose_sigma_rotation_rad = 0;
+  Vec3 rotation_centre = Vec3::Zero();
+  // How far the pose slides along its weakest direction before that slide costs as much as a per-point error
+  // of the point sigma: point sigma / sqrt(weakest eigenvalue of the per-correspondence normal matrix), metres
+  // of surface motion. A bias of the noise's size in every correspondence (a calibration, a smoothing of the
+  // surfaces) can move the pose that far along it.
+  double weakest_slide_m = 0;
 };
 
 // Refines target_from_source from `initial`. Deterministic (no randomness, fixed order).
