@@ -5,6 +5,8 @@
 #include <cstdint>
 #include <limits>
 
+#include "core/common/parallel_for.h"
+
 namespace stationreg {
 
 std::vector<Eigen::Vector3f> VoxelAverage(const std::vector<Eigen::Vector3f>& points, double voxel_m) {
@@ -75,6 +77,89 @@ double ShareWithin(const std::vector<Eigen::Vector3f>& target, const geom::Point
   size_t hit = 0;
   for (const Eigen::Vector3f& p : source) hit += grid.Nearest(target, R * p.cast<double>() + t, d2) >= 0 ? 1 : 0;
   return static_cast<double>(hit) / static_cast<double>(source.size());
+}
+
+std::vector<uint8_t> NearQueries(const std::vector<Eigen::Vector3f>& cloud, const std::vector<Vec3>& queries,
+                                 double radius, int threads) {
+  std::vector<uint8_t> near(queries.size(), 0);
+  if (queries.empty() || cloud.empty() || !(radius > 0) || !std::isfinite(radius)) return near;
+  const double inv = 1.0 / radius, r2 = radius * radius;
+  // Cells of the radius; the 21 low bits of each index packed (a wrap-around only adds candidates, whose
+  // distances are checked).
+  auto pack = [](int64_t x, int64_t y, int64_t z) {
+    const uint64_t m = (uint64_t(1) << 21) - 1;
+    return ((uint64_t(x) & m) << 42) | ((uint64_t(y) & m) << 21) | (uint64_t(z) & m);
+  };
+  // Every cell within one of a query's cell, with that query: a cloud point within the radius of a query lies
+  // in one of them. Sorted by (cell, query) into groups of queries per cell.
+  std::vector<std::pair<uint64_t, uint32_t>> entries;
+  entries.reserve(queries.size() * 27);
+  for (size_t k = 0; k < queries.size(); ++k) {
+    const Vec3& q = queries[k];
+    if (!q.allFinite()) continue;
+    const int64_t cx = static_cast<int64_t>(std::floor(q.x() * inv)), cy = static_cast<int64_t>(std::floor(q.y() * inv)),
+                  cz = static_cast<int64_t>(std::floor(q.z() * inv));
+    for (int dx = -1; dx <= 1; ++dx)
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dz = -1; dz <= 1; ++dz) entries.emplace_back(pack(cx + dx, cy + dy, cz + dz), static_cast<uint32_t>(k));
+  }
+  if (entries.empty()) return near;
+  std::sort(entries.begin(), entries.end());
+  std::vector<uint32_t> members(entries.size());
+  std::vector<uint32_t> start;  // group g's members: [start[g], start[g + 1])
+  std::vector<uint64_t> group_key;
+  for (size_t e = 0; e < entries.size(); ++e) {
+    if (e == 0 || entries[e].first != entries[e - 1].first) {
+      start.push_back(static_cast<uint32_t>(e));
+      group_key.push_back(entries[e].first);
+    }
+    members[e] = entries[e].second;
+  }
+  start.push_back(static_cast<uint32_t>(entries.size()));
+  std::vector<std::pair<uint64_t, uint32_t>>().swap(entries);
+  // Open addressing over the groups' cells (an empty slot holds a key no cell packs to).
+  constexpr uint64_t kEmpty = ~uint64_t(0);
+  size_t slots = 16;
+  while (slots < 2 * group_key.size()) slots <<= 1;
+  const uint64_t mask = slots - 1;
+  std::vector<uint64_t> slot_key(slots, kEmpty);
+  std::vector<uint32_t> slot_group(slots, 0);
+  auto hash = [&](uint64_t key) { return (key * 0x9E3779B97F4A7C15ull) >> 17; };
+  for (size_t g = 0; g < group_key.size(); ++g) {
+    uint64_t h = hash(group_key[g]) & mask;
+    while (slot_key[h] != kEmpty) h = (h + 1) & mask;
+    slot_key[h] = group_key[g];
+    slot_group[h] = static_cast<uint32_t>(g);
+  }
+  // One pass over the cloud; each chunk marks its own copy, merged by OR (the same in any order).
+  const int chunks = std::max(1, std::min(ResolveThreads(threads), 64));
+  std::vector<std::vector<uint8_t>> marks(chunks);
+  ParallelChunks(
+      cloud.size(), chunks,
+      [&](size_t b, size_t e, int c) {
+        std::vector<uint8_t>& mine = marks[c];
+        mine.assign(queries.size(), 0);
+        for (size_t i = b; i < e; ++i) {
+          const Eigen::Vector3f& pf = cloud[i];
+          if (!pf.allFinite()) continue;
+          const Vec3 p = pf.cast<double>();
+          const uint64_t key = pack(static_cast<int64_t>(std::floor(p.x() * inv)),
+                                    static_cast<int64_t>(std::floor(p.y() * inv)),
+                                    static_cast<int64_t>(std::floor(p.z() * inv)));
+          uint64_t h = hash(key) & mask;
+          while (slot_key[h] != kEmpty && slot_key[h] != key) h = (h + 1) & mask;
+          if (slot_key[h] == kEmpty) continue;
+          const uint32_t g = slot_group[h];
+          for (uint32_t m = start[g]; m < start[g + 1]; ++m) {
+            const uint32_t k = members[m];
+            if (!mine[k] && (queries[k] - p).squaredNorm() <= r2) mine[k] = 1;
+          }
+        }
+      },
+      size_t(1) << 16);
+  for (const std::vector<uint8_t>& mine : marks)
+    for (size_t k = 0; k < mine.size(); ++k) near[k] |= mine[k];
+  return near;
 }
 
 bool ApplyPointToPlaneStep(const Eigen::Matrix<double, 6, 6>& H, const Eigen::Matrix<double, 6, 1>& g,

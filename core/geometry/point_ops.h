@@ -6,6 +6,7 @@
 #include <Eigen/Dense>
 #include <Eigen/Eigenvalues>
 #include <cstddef>
+#include <cstdint>
 #include <vector>
 
 #include "core/geometry/point_grid.h"
@@ -49,6 +50,13 @@ PointsPca PcaOf(size_t n, Get&& get) {
 // `grid` is built on `target` with a cell of at least d. 0 for an empty source.
 double ShareWithin(const std::vector<Eigen::Vector3f>& target, const geom::PointGrid& grid,
                    const std::vector<Eigen::Vector3f>& source, const Mat4& target_from_source, double d);
+
+// For each query point (in the cloud's frame), 1 when the cloud has a point within `radius` of it (exact, every
+// point counts), else 0; a non-finite query gets 0. One pass over the cloud, memory in the queries only (no index
+// of the cloud is built, so a large cloud asked about a few thousand points costs one streaming read of it).
+// Deterministic for any thread count (0 = all cores).
+std::vector<uint8_t> NearQueries(const std::vector<Eigen::Vector3f>& cloud, const std::vector<Vec3>& queries,
+                                 double radius, int threads = 0);
 
 // One Gauss-Newton step of a point-to-plane alignment. With the normal equations H x = -g summed over
 // correspondences (residual r = n . (T p - q), Jacobian row [((T p - centre) x n) * scale, n]), x holds a

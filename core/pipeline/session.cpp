@@ -15,6 +15,7 @@
 #include <Eigen/Eigenvalues>
 
 #include "core/common/error.h"
+#include "core/geometry/point_ops.h"
 #include "core/io/project_io.h"
 #include "core/pipeline/export.h"
 #include "core/pipeline/jobs.h"
@@ -108,46 +109,6 @@ std::unique_ptr<JobControl> SubJob(JobControl* parent, double lo, double hi) {
   });
 }
 
-// Nearest-point queries against a station's cloud at one radius: a voxel grid of the radius with at
-// most a few points kept per voxel (enough to answer "is there a target point within r").
-class OverlapGrid {
- public:
-  OverlapGrid(const Cloud& cloud, double radius) : r_(radius) {
-    for (size_t i = 0; i < cloud.size(); ++i) {
-      auto& cell = cells_[Key(cloud.positions[i].cast<double>())];
-      if (cell.size() < kPerCell) cell.push_back(cloud.positions[i]);
-    }
-  }
-  double radius() const { return r_; }
-  // Distance to the nearest kept point within the radius, or +inf.
-  double Nearest(const Vec3& p) const {
-    const int64_t cx = static_cast<int64_t>(std::floor(p.x() / r_)), cy = static_cast<int64_t>(std::floor(p.y() / r_)),
-                  cz = static_cast<int64_t>(std::floor(p.z() / r_));
-    double best = std::numeric_limits<double>::infinity();
-    for (int dx = -1; dx <= 1; ++dx)
-      for (int dy = -1; dy <= 1; ++dy)
-        for (int dz = -1; dz <= 1; ++dz) {
-          auto it = cells_.find(Pack(cx + dx, cy + dy, cz + dz));
-          if (it == cells_.end()) continue;
-          for (const auto& q : it->second) best = std::min(best, (q.cast<double>() - p).norm());
-        }
-    return best <= r_ ? best : std::numeric_limits<double>::infinity();
-  }
-
- private:
-  static constexpr size_t kPerCell = 6;
-  static uint64_t Pack(int64_t x, int64_t y, int64_t z) {
-    const uint64_t m = (uint64_t(1) << 21) - 1;
-    return ((uint64_t(x) & m) << 42) | ((uint64_t(y) & m) << 21) | (uint64_t(z) & m);
-  }
-  uint64_t Key(const Vec3& p) const {
-    return Pack(static_cast<int64_t>(std::floor(p.x() / r_)), static_cast<int64_t>(std::floor(p.y() / r_)),
-                static_cast<int64_t>(std::floor(p.z() / r_)));
-  }
-  double r_;
-  std::unordered_map<uint64_t, std::vector<Eigen::Vector3f>> cells_;
-};
-
 // Up to `n` source points spread evenly over the cloud (a stride, so deterministic).
 std::vector<size_t> Sample(size_t size, size_t n) {
   std::vector<size_t> out;
@@ -166,25 +127,38 @@ const Plane* FindPlane(const std::vector<Plane>& planes, int id) {
 // Source points sampled for the acceptance tests and the whole-cloud fit (a stride, so deterministic).
 constexpr size_t kAcceptanceSample = 20000;
 
-// Fraction of the source's sample points that have a point of `grid` (the target's) within its radius
-// under target_from_source.
-double NearShare(const OverlapGrid& grid, const Cloud& source, const Mat4& target_from_source) {
+// Fraction of the source's sample points that have a point of the target within `radius` under
+// target_from_source (one streaming pass over the target: no index of a whole station is built for a few
+// thousand questions).
+double NearShare(const Cloud& target, double radius, const Cloud& source, const Mat4& target_from_source,
+                 int threads) {
   const std::vector<size_t> sample = Sample(source.size(), kAcceptanceSample);
   const Mat3 R = target_from_source.topLeftCorner<3, 3>();
   const Vec3 t = target_from_source.topRightCorner<3, 1>();
+  std::vector<Vec3> queries;
+  queries.reserve(sample.size());
+  for (size_t i : sample) queries.push_back(R * source.positions[i].cast<double>() + t);
+  const std::vector<uint8_t> near = NearQueries(target.positions, queries, radius, threads);
   size_t close = 0;
-  for (size_t i : sample)
-    if (std::isfinite(grid.Nearest(R * source.positions[i].cast<double>() + t))) ++close;
+  for (uint8_t v : near) close += v;
   return sample.empty() ? 0.0 : static_cast<double>(close) / sample.size();
 }
 
-// Point-to-plane distances of the used plane pairs' source inliers that lie in the overlap, under the
-// starting estimate and under the result (a sample, for the report).
+// Point-to-plane distances of the used plane pairs' source inliers that lie in the overlap (within `radius` of
+// a target point under the result), under the starting estimate and under the result (a sample, for the
+// report).
 void PlaneDistances(const FineResult& fine, const std::vector<Plane>& target_planes,
-                    const std::vector<Plane>& source_planes, const Cloud& source, const Mat4& before, const Mat4& after,
-                    const OverlapGrid& overlap, std::vector<float>* d_before, std::vector<float>* d_after) {
+                    const std::vector<Plane>& source_planes, const Cloud& target, const Cloud& source,
+                    const Mat4& before, const Mat4& after, double radius, int threads, std::vector<float>* d_before,
+                    std::vector<float>* d_after) {
   const Mat3 R0 = before.topLeftCorner<3, 3>(), R = after.topLeftCorner<3, 3>();
   const Vec3 t0 = before.topRightCorner<3, 1>(), t = after.topRightCorner<3, 1>();
+  struct Candidate {
+    const Plane* target_plane;
+    Vec3 p;
+  };
+  std::vector<Candidate> candidates;
+  std::vector<Vec3> moved;
   for (const PlanePair& pp : fine.plane_pairs) {
     if (!pp.used) continue;
     const Plane* tp = FindPlane(target_planes, pp.target_plane);
@@ -195,11 +169,15 @@ void PlaneDistances(const FineResult& fine, const std::vector<Plane>& target_pla
       const uint32_t idx = sp->inliers[k];
       if (idx >= source.size()) continue;
       const Vec3 p = source.positions[idx].cast<double>();
-      const Vec3 moved = R * p + t;
-      if (!std::isfinite(overlap.Nearest(moved))) continue;
-      d_after->push_back(static_cast<float>(tp->SignedDistance(moved)));
-      d_before->push_back(static_cast<float>(tp->SignedDistance(R0 * p + t0)));
+      candidates.push_back({tp, p});
+      moved.push_back(R * p + t);
     }
+  }
+  const std::vector<uint8_t> near = NearQueries(target.positions, moved, radius, threads);
+  for (size_t k = 0; k < candidates.size(); ++k) {
+    if (!near[k]) continue;
+    d_after->push_back(static_cast<float>(candidates[k].target_plane->SignedDistance(moved[k])));
+    d_before->push_back(static_cast<float>(candidates[k].target_plane->SignedDistance(R0 * candidates[k].p + t0)));
   }
 }
 
@@ -571,7 +549,6 @@ struct Session::Impl {
   std::vector<StationData> data;
   std::vector<std::unique_ptr<std::mutex>> locks;
   std::mutex grid_lock;
-  std::map<std::pair<int, double>, std::shared_ptr<const OverlapGrid>> grids;
   std::map<int, std::shared_ptr<const StationView>> views;
   bool reuse_pairs = true;
   bool release_stations = true;
@@ -602,17 +579,6 @@ struct Session::Impl {
     auto v = std::make_shared<const StationView>(st.cloud, origin, *data[index].range_noise, spread);
     std::lock_guard<std::mutex> lock(grid_lock);
     return views.emplace(index, v).first->second;
-  }
-
-  std::shared_ptr<const OverlapGrid> Grid(int index, double radius) {
-    {
-      std::lock_guard<std::mutex> lock(grid_lock);
-      auto it = grids.find({index, radius});
-      if (it != grids.end()) return it->second;
-    }
-    auto g = std::make_shared<const OverlapGrid>(project.stations[index].cloud, radius);
-    std::lock_guard<std::mutex> lock(grid_lock);
-    return grids.emplace(std::make_pair(index, radius), g).first->second;
   }
 };
 
@@ -851,7 +817,7 @@ PairResult Session::RegisterPairImpl(const std::string& target, const std::strin
       return PointToPlaneIcp(T.cloud, S.cloud, from, options.icp, j);
     };
     tools.fit = [&](const Mat4& pose) {
-      return NearShare(*impl_->Grid(ti, options.icp.max_distance_end_m), S.cloud, pose);
+      return NearShare(T.cloud, options.icp.max_distance_end_m, S.cloud, pose, options.threads);
     };
     tools.fit_points = Sample(S.cloud.size(), kAcceptanceSample).size();
     tools.refine = [&](const Mat4& from, JobControl* j) {
@@ -877,7 +843,7 @@ PairResult Session::RegisterPairImpl(const std::string& target, const std::strin
   // other's scanner saw through.
   ReportProgress(job, 0.95, "overlap check");
   const std::string under = std::string("under the ") + (r.fine ? "fine" : "coarse") + " result ";
-  r.overlap = NearShare(*impl_->Grid(ti, options.overlap_distance_m), S.cloud, result_T);
+  r.overlap = NearShare(T.cloud, options.overlap_distance_m, S.cloud, result_T, options.threads);
   {
     for (int i : {ti, si}) {
       if (!impl_->data[i].range_noise) {
@@ -930,8 +896,8 @@ PairResult Session::RegisterPairImpl(const std::string& target, const std::strin
 
   // 4. For the report: point-to-plane distances of the used planes' source inliers in the overlap.
   if (r.fine) {
-    PlaneDistances(*r.fine, dt.planes, ds.planes, S.cloud, start.target_from_source, result_T,
-                   *impl_->Grid(ti, options.overlap_distance_m), &r.distances_before, &r.distances_after);
+    PlaneDistances(*r.fine, dt.planes, ds.planes, T.cloud, S.cloud, start.target_from_source, result_T,
+                   options.overlap_distance_m, options.threads, &r.distances_before, &r.distances_after);
   }
 
   r.ok = true;
@@ -1024,8 +990,6 @@ bool Session::ReleaseStation(int index) {
   st.loaded = false;
   d = StationData{};
   std::lock_guard<std::mutex> grids(impl_->grid_lock);
-  for (auto it = impl_->grids.begin(); it != impl_->grids.end();)
-    it = it->first.first == index ? impl_->grids.erase(it) : std::next(it);
   impl_->views.erase(index);
   return true;
 }

@@ -435,7 +435,7 @@ std::string StationCache::BaseKey(const Project& project, int index, const Textu
   for (const StationImage& im : st.images)
     if (!im.scan_grid) key << "image file " << FileStamp(project.Resolve(im.path)) << "\n";
   key << "texture " << Hex(texture.occlusion_abs_m) << " " << Hex(texture.occlusion_rel) << " "
-      << texture.splat_radius_px << " " << Hex(texture.lookup_radius_px) << "\n";
+      << texture.splat_radius_px << " " << Hex(texture.lookup_radius_px) << " " << texture.point_maps << "\n";
   return key.str();
 }
 

@@ -764,6 +764,8 @@ std::vector<Plane> ExtractPlanes(const Cloud& cloud, const Eigen::Vector3d& orig
   ReportProgress(job, 0.0, "planes: subsampling");
   SortBuffers sort_buffers;
   Working w = Subsample(cloud, options.voxel_m, threads, &sort_buffers);
+  // The full cloud's sort buffers (16 bytes a point) give way to the working resolution's.
+  sort_buffers = SortBuffers{};
   CheckCancel(job);
   ReportProgress(job, 0.1, "planes: normals");
   EstimateNormals(&w, std::max(options.normal_radius_m, options.voxel_m), threads, &sort_buffers);

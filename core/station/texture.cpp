@@ -184,9 +184,12 @@ TextureMaps ColourStation(const Project& project, Station& station, const Textur
   }
 
   TextureMaps maps;
-  AssignLarge(&maps.point_image, n, int32_t(-1));
-  AssignLarge(&maps.point_u, n, std::numeric_limits<float>::quiet_NaN());
-  AssignLarge(&maps.point_v, n, std::numeric_limits<float>::quiet_NaN());
+  const bool point_maps = options.point_maps;
+  if (point_maps) {
+    AssignLarge(&maps.point_image, n, int32_t(-1));
+    AssignLarge(&maps.point_u, n, std::numeric_limits<float>::quiet_NaN());
+    AssignLarge(&maps.point_v, n, std::numeric_limits<float>::quiet_NaN());
+  }
   maps.image_maps.resize(n_images);
   maps.visible_points.assign(n_images, 0);
   std::vector<float> best_score;
@@ -372,9 +375,11 @@ TextureMaps ColourStation(const Project& project, Station& station, const Textur
         const float sc = static_cast<float>(score);
         if (sc > best_score[i]) {
           best_score[i] = sc;
-          maps.point_image[i] = static_cast<int32_t>(k);
-          maps.point_u[i] = pr.u;
-          maps.point_v[i] = pr.v;
+          if (point_maps) {
+            maps.point_image[i] = static_cast<int32_t>(k);
+            maps.point_u[i] = pr.u;
+            maps.point_v[i] = pr.v;
+          }
           // Sampled here, in row order, while the image rows are in cache.
           colors[i] = SampleBilinear(image, pr.u, pr.v);
         }
@@ -385,7 +390,8 @@ TextureMaps ColourStation(const Project& project, Station& station, const Textur
   }
   CheckCancel(job);
 
-  for (int32_t k : maps.point_image) maps.coloured_points += k >= 0 ? 1 : 0;
+  // A point an image sees has a finite score (Centrality is finite inside the image).
+  for (float sc : best_score) maps.coloured_points += sc > -inf ? 1 : 0;
   cloud.colors.swap(colors);
   ReportProgress(job, 1.0, "colouring station " + station.id);
   return maps;

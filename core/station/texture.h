@@ -20,6 +20,9 @@ struct TextureOptions {
   // pixel -> point lookups return the nearest visible point within this radius.
   double lookup_radius_px = 2.0;
   int threads = 0;  // 0 = all cores
+  // Keep the point -> image maps (TextureMaps::point_image, point_u, point_v: 12 bytes a point). Registration
+  // reads only the image -> point maps, so it leaves them out; whoever needs each point's photo and pixel asks.
+  bool point_maps = false;
   void Check() const;
 };
 
@@ -49,7 +52,8 @@ class PixelPointMap {
 };
 
 struct TextureMaps {
-  // Per point: the image it took its colour from (-1 when no image sees it), and the pixel there.
+  // Per point: the image it took its colour from (-1 when no image sees it), and the pixel there. Empty unless
+  // TextureOptions::point_maps.
   std::vector<int32_t> point_image;
   std::vector<float> point_u, point_v;
   // Per image: pixel -> point.

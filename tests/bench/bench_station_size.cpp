@@ -50,9 +50,14 @@ long StatusKb(const char* key) {
   return -1;
 }
 double PeakMb() { return StatusKb("VmHWM:") * 1024.0 / 1e6; }
+double CpuSeconds() {
+  rusage ru{};
+  getrusage(RUSAGE_SELF, &ru);
+  return ru.ru_utime.tv_sec + ru.ru_utime.tv_usec * 1e-6 + ru.ru_stime.tv_sec + ru.ru_stime.tv_usec * 1e-6;
+}
 
-// The child: registers DIR's pair, one line per step: "step NAME SECONDS PEAK_MB ROT_DEG TRANS_MM" (-1 where a
-// step has no pose), then "points N" and, with a peer folder, writes both clouds there as binary PLY.
+// The child: registers DIR's pair, one line per step: "step NAME SECONDS PEAK_MB ROT_DEG TRANS_MM CPU_SECONDS" (-1
+// where a step has no pose; CPU time is the process's over the step, all threads), then "points N" and, with a peer folder, writes both clouds there as binary PLY.
 int Child(const std::string& project_path, int threads, const std::string& ply_dir) {
   Session session(LoadProject(project_path));
   PipelineOptions o;
@@ -60,38 +65,38 @@ int Child(const std::string& project_path, int threads, const std::string& ply_d
   o.texture.threads = o.planes.threads = o.coarse.surf.threads = o.coarse.match.threads = threads;
   o.geometry_coarse.threads = threads;
   auto t0 = Clock::now();
+  double c0 = CpuSeconds();
+  auto step = [&](const char* name) {
+    std::printf("step %s %.2f %.0f -1 -1 %.2f\n", name, Since(t0), PeakMb(), CpuSeconds() - c0);
+    std::fflush(stdout);
+    t0 = Clock::now();
+    c0 = CpuSeconds();
+  };
   for (int i = 0; i < 2; ++i) session.PrepareStationFor(i, o, false, false);
-  std::printf("step load+colour %.2f %.0f -1 -1\n", Since(t0), PeakMb());
-  t0 = Clock::now();
+  step("load+colour");
   for (int i = 0; i < 2; ++i) session.PrepareStationFor(i, o, true, false);
-  std::printf("step features %.2f %.0f -1 -1\n", Since(t0), PeakMb());
-  t0 = Clock::now();
+  step("features");
   for (int i = 0; i < 2; ++i) session.PrepareStationFor(i, o, true, true);
-  std::printf("step planes %.2f %.0f -1 -1\n", Since(t0), PeakMb());
-  std::fflush(stdout);
+  step("planes");
   const Project& p = session.project();
-  t0 = Clock::now();
   const PairResult r = session.RegisterPair(p.stations[0].id, p.stations[1].id, o);
-  const double pair_s = Since(t0);
+  const double pair_s = Since(t0), pair_cpu = CpuSeconds() - c0;
   const Mat4 truth = HeldFromFile(
       InverseRigid(*p.stations[0].ground_truth_world_from_station) * *p.stations[1].ground_truth_world_from_station,
       p.stations[0].cloud.shift, p.stations[1].cloud.shift);
-  auto line = [](const char* name, double s, double mb, const std::optional<PoseError>& e) {
-    std::printf("step %s %.2f %.0f %.5f %.3f\n", name, s, mb, e ? e->rotation_error_deg : -1.0,
-                e ? 1000 * e->translation_error_m : -1.0);
+  auto line = [](const char* name, double s, double mb, const std::optional<PoseError>& e, double cpu) {
+    std::printf("step %s %.2f %.0f %.5f %.3f %.2f\n", name, s, mb, e ? e->rotation_error_deg : -1.0,
+                e ? 1000 * e->translation_error_m : -1.0, cpu);
   };
-  line("coarse", 0, 0, r.coarse_evaluation);
+  line("coarse", 0, 0, r.coarse_evaluation, 0);
   std::optional<PoseError> planes;
   if (r.fine && r.fine->success) planes = ComparePoses(r.fine->target_from_source, truth);
-  line("fine-planes", 0, 0, planes);
+  line("fine-planes", 0, 0, planes, 0);
   std::optional<PoseError> final_pose = r.ok ? r.evaluation : r.refused_evaluation;
-  line(r.ok ? "pair" : "pair-failed", pair_s, PeakMb(), final_pose);
+  line(r.ok ? "pair" : "pair-failed", pair_s, PeakMb(), final_pose, pair_cpu);
   std::printf("method %s\n", r.FineOk() ? ToString(r.fine_decision->method) : "none");
   std::printf("points %zu %zu\n", p.stations[0].cloud.size(), p.stations[1].cloud.size());
-  rusage ru{};
-  getrusage(RUSAGE_SELF, &ru);
-  std::printf("cpu %.2f\n",
-              ru.ru_utime.tv_sec + ru.ru_utime.tv_usec * 1e-6 + ru.ru_stime.tv_sec + ru.ru_stime.tv_usec * 1e-6);
+  std::printf("cpu %.2f\n", CpuSeconds());
   std::fflush(stdout);
   if (!ply_dir.empty()) {
     for (int i = 0; i < 2; ++i) {
@@ -108,7 +113,7 @@ int Child(const std::string& project_path, int threads, const std::string& ply_d
 
 struct Step {
   std::string name;
-  double seconds = -1, peak_mb = -1, rot_deg = -1, trans_mm = -1;
+  double seconds = -1, peak_mb = -1, rot_deg = -1, trans_mm = -1, cpu_s = -1;
 };
 struct Ours {
   bool ran = false;
@@ -132,7 +137,7 @@ Ours RunOurs(const std::string& self, const std::string& project, int threads, c
     in >> what;
     if (what == "step") {
       Step s;
-      in >> s.name >> s.seconds >> s.peak_mb >> s.rot_deg >> s.trans_mm;
+      in >> s.name >> s.seconds >> s.peak_mb >> s.rot_deg >> s.trans_mm >> s.cpu_s;
       o.steps.push_back(s);
       o.total_s += s.seconds;
       o.peak_mb = std::max(o.peak_mb, s.peak_mb);
@@ -275,7 +280,7 @@ int main(int argc, char** argv) {
       "simulated pair, seed %llu, 2 stations; our threads %d (0 = all cores); peer one thread, limits %.0f s, "
       "%.0f MB\n",
       static_cast<unsigned long long>(seed), threads, peer_s, peer_mb);
-  double first_s = -1;
+  double first_s = -1, first_cpu = -1;
   long first_size = 0;
   bool peer_stopped = !peer;
   for (long m : sizes) {
@@ -300,16 +305,17 @@ int main(int argc, char** argv) {
       std::printf("  stationreg failed (see above)\n");
       continue;
     }
-    std::printf("  %-14s %9s %10s %10s %9s\n", "step", "time s", "peak MB", "rot deg", "trans mm");
+    std::printf("  %-14s %9s %9s %10s %10s %9s\n", "step", "time s", "cpu s", "peak MB", "rot deg", "trans mm");
     for (const Step& s : o.steps) {
       std::printf("  %-14s ", s.name.c_str());
-      if (s.seconds > 0 || s.peak_mb > 0) std::printf("%9.2f %10.0f ", s.seconds, s.peak_mb);
-      else std::printf("%9s %10s ", "-", "-");
+      if (s.seconds > 0 || s.peak_mb > 0) std::printf("%9.2f %9.2f %10.0f ", s.seconds, s.cpu_s, s.peak_mb);
+      else std::printf("%9s %9s %10s ", "-", "-", "-");
       if (s.rot_deg >= 0) std::printf("%10.4f %9.2f\n", s.rot_deg, s.trans_mm);
       else std::printf("%10s %9s\n", "-", "-");
     }
     if (first_s < 0) {
       first_s = o.total_s;
+      first_cpu = o.cpu_s;
       first_size = m;
     }
     const bool acc_ok = o.ok && o.rot_deg <= kRotDeg && o.trans_mm <= kTransMm;
@@ -319,10 +325,10 @@ int main(int argc, char** argv) {
         o.total_s, o.cpu_s, o.peak_mb, o.method.c_str(), o.rot_deg, o.trans_mm, kRotDeg, kTransMm,
         acc_ok ? "yes" : "NO");
     std::printf(
-        "  ours / limit: time %.2fx of the %ldM pair (limit %.0fx), peak %.2f of %.0f MB, rotation %.2f, "
+        "  ours / limit: time %.2fx (cpu %.2fx) of the %ldM pair (limit %.0fx), peak %.2f of %.0f MB, rotation %.2f, "
         "translation %.2f\n",
-        o.total_s / first_s, first_size, kTimeRatio, o.peak_mb / kPeakMb, kPeakMb, o.rot_deg / kRotDeg,
-        o.trans_mm / kTransMm);
+        o.total_s / first_s, o.cpu_s / first_cpu, first_size, kTimeRatio, o.peak_mb / kPeakMb, kPeakMb,
+        o.rot_deg / kRotDeg, o.trans_mm / kTransMm);
     if (peer_stopped) {
       std::printf("  open3d: not run%s\n", peer ? " (stopped at a smaller size)" : "");
       continue;

@@ -66,6 +66,7 @@ int main(int argc, char** argv) {
   const int runs = argc > 2 ? std::atoi(argv[2]) : 5;
   TextureOptions opt;
   opt.threads = argc > 3 ? std::atoi(argv[3]) : 0;
+  opt.point_maps = true;  // both ways, as the figures have always been measured
 
   Project project;
   PinholeCamera cam;

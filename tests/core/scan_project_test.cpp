@@ -238,6 +238,7 @@ TEST(ScanPanorama, SphericalPhotoColoursTheCloudWithOcclusion) {
   s.images.push_back(im);
   TextureOptions o;
   o.threads = 1;
+  o.point_maps = true;
   const TextureMaps maps = ColourStation(p, s, o);
   EXPECT_EQ(maps.point_image[0], 0);
   EXPECT_EQ(maps.point_image[1], -1);

@@ -277,7 +277,9 @@ TEST(Simulator, MappedPhotoColoursMatchTheTextureAtTheTrueHitPoints) {
     station.images.push_back(im);
   }
   station.loaded = true;
-  const TextureMaps maps = ColourStation(project, station);
+  TextureOptions keep;
+  keep.point_maps = true;
+  const TextureMaps maps = ColourStation(project, station, keep);
   ASSERT_EQ(station.cloud.colors.size(), st.truth.size());
   std::vector<double> errors;
   for (size_t i = 0; i < st.truth.size(); ++i) {

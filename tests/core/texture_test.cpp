@@ -23,6 +23,13 @@ PinholeCamera SmallCamera() {
   return c;
 }
 
+// The point -> image maps kept (the tests read each point's image and pixel).
+TextureOptions PointMaps() {
+  TextureOptions o;
+  o.point_maps = true;
+  return o;
+}
+
 // An image whose colour encodes the pixel: red = x, green = y, blue = 77 (BGR storage).
 cv::Mat CoordinateImage(int w, int h) {
   cv::Mat m(h, w, CV_8UC3);
@@ -58,7 +65,7 @@ Scene MakeScene() {
 
 TEST(Texture, OccludedPointsTakeNoColourAndVisibleOnesMatchTheImage) {
   Scene s = MakeScene();
-  const TextureMaps maps = ColourStation(s.project, s.station);
+  const TextureMaps maps = ColourStation(s.project, s.station, PointMaps());
   const Cloud& c = s.station.cloud;
   ASSERT_EQ(maps.point_image.size(), c.size());
   ASSERT_EQ(c.colors.size(), c.size());
@@ -93,7 +100,7 @@ TEST(Texture, OccludedPointsTakeNoColourAndVisibleOnesMatchTheImage) {
 
 TEST(Texture, PixelToPointToPixelRoundTripIsExact) {
   Scene s = MakeScene();
-  const TextureMaps maps = ColourStation(s.project, s.station);
+  const TextureMaps maps = ColourStation(s.project, s.station, PointMaps());
   const PixelPointMap& m = maps.image_maps[0];
   ASSERT_EQ(m.width(), 200);
   ASSERT_EQ(m.height(), 150);
@@ -134,7 +141,7 @@ TEST(Texture, BestViewIsTheMostCentralImage) {
   side.station_from_camera(0, 3) = 0.4;  // camera moved 0.4 m to the right
   side.image = cv::Mat(150, 200, CV_8UC3, cv::Scalar(0, 0, 255));
   s.station.images.push_back(side);
-  const TextureMaps maps = ColourStation(s.project, s.station);
+  const TextureMaps maps = ColourStation(s.project, s.station, PointMaps());
   size_t centre = 0;  // the near point closest to the optical axis
   for (size_t i = 0; i < s.near_count; ++i) {
     if (s.station.cloud.positions[i].head<2>().norm() < s.station.cloud.positions[centre].head<2>().norm()) centre = i;
@@ -161,11 +168,30 @@ TEST(Texture, CameraThatSeesNothingIsNotAnError) {
   back.path = "back.png";
   back.station_from_camera.topLeftCorner<3, 3>() = Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitY()).toRotationMatrix();
   s.station.images.push_back(back);
-  const TextureMaps maps = ColourStation(s.project, s.station);
+  const TextureMaps maps = ColourStation(s.project, s.station, PointMaps());
   ASSERT_EQ(maps.visible_points.size(), 2u);
   EXPECT_GT(maps.visible_points[0], 0u);
   EXPECT_EQ(maps.visible_points[1], 0u);
   for (int32_t k : maps.point_image) EXPECT_NE(k, 1);
+}
+
+TEST(Texture, WithoutPointMapsTheColoursAndImageMapsAreTheSame) {
+  Scene a = MakeScene(), b = MakeScene();
+  const TextureMaps with = ColourStation(a.project, a.station, PointMaps());
+  const TextureMaps without = ColourStation(b.project, b.station);
+  EXPECT_TRUE(without.point_image.empty());
+  EXPECT_TRUE(without.point_u.empty());
+  EXPECT_TRUE(without.point_v.empty());
+  ASSERT_EQ(with.point_image.size(), a.station.cloud.size());
+  EXPECT_EQ(a.station.cloud.colors, b.station.cloud.colors);
+  EXPECT_EQ(with.visible_points, without.visible_points);
+  size_t coloured = 0;
+  for (int32_t k : with.point_image) coloured += k >= 0 ? 1 : 0;
+  EXPECT_GT(coloured, a.near_count);
+  EXPECT_EQ(with.coloured_points, coloured);
+  EXPECT_EQ(without.coloured_points, coloured);
+  for (int y = 0; y < 150; ++y)
+    for (int x = 0; x < 200; ++x) ASSERT_EQ(with.image_maps[0].At(x, y), without.image_maps[0].At(x, y));
 }
 
 TEST(Texture, ResultDoesNotDependOnThreadCount) {
@@ -175,7 +201,7 @@ TEST(Texture, ResultDoesNotDependOnThreadCount) {
       MakeRigid(Eigen::AngleAxisd(0.1, Eigen::Vector3d::UnitY()).toRotationMatrix(), Vec3(0.2, -0.1, 0.3));
   a.station.images.push_back(second);
   b.station.images.push_back(second);
-  TextureOptions one, three;
+  TextureOptions one = PointMaps(), three = PointMaps();
   one.threads = 1;
   three.threads = 3;
   const TextureMaps ma = ColourStation(a.project, a.station, one);
@@ -195,7 +221,7 @@ TEST(Texture, DistortedCameraProjectsLikeTheCameraModel) {
   PinholeCamera cam = SmallCamera();
   cam.distortion = {-0.25, 0.08, 0.001, -0.002, 0.0};
   s.project.cameras["cam"] = cam;
-  const TextureMaps maps = ColourStation(s.project, s.station);
+  const TextureMaps maps = ColourStation(s.project, s.station, PointMaps());
   size_t checked = 0;
   for (size_t i = 0; i < s.station.cloud.size(); i += 7) {
     if (maps.point_image[i] != 0) continue;
@@ -212,7 +238,7 @@ TEST(Texture, ImageOfTheWrongSizeNamesImageAndStation) {
   Scene s = MakeScene();
   s.station.images[0].image = CoordinateImage(100, 100);
   try {
-    ColourStation(s.project, s.station);
+    ColourStation(s.project, s.station, PointMaps());
     FAIL() << "expected InputError";
   } catch (const InputError& e) {
     const std::string msg = e.what();
@@ -225,7 +251,7 @@ TEST(Texture, ImageOfTheWrongSizeNamesImageAndStation) {
 TEST(Texture, PointsNoImageSeesKeepTheirColour) {
   Scene s = MakeScene();
   s.station.cloud.colors.assign(s.station.cloud.size(), Rgb{1, 2, 3});
-  const TextureMaps maps = ColourStation(s.project, s.station);
+  const TextureMaps maps = ColourStation(s.project, s.station, PointMaps());
   for (size_t i = 0; i < s.station.cloud.size(); ++i) {
     if (maps.point_image[i] < 0) {
       ASSERT_EQ(s.station.cloud.colors[i], (Rgb{1, 2, 3}));
@@ -236,12 +262,12 @@ TEST(Texture, PointsNoImageSeesKeepTheirColour) {
 TEST(Texture, EmptyCloudAndStationWithoutImages) {
   Scene s = MakeScene();
   s.station.cloud = Cloud();
-  TextureMaps maps = ColourStation(s.project, s.station);
+  TextureMaps maps = ColourStation(s.project, s.station, PointMaps());
   EXPECT_EQ(maps.coloured_points, 0u);
   EXPECT_EQ(maps.visible_points, std::vector<size_t>{0});
   Scene t = MakeScene();
   t.station.images.clear();
-  maps = ColourStation(t.project, t.station);
+  maps = ColourStation(t.project, t.station, PointMaps());
   EXPECT_TRUE(maps.image_maps.empty());
   EXPECT_EQ(maps.coloured_points, 0u);
   ASSERT_EQ(t.station.cloud.colors.size(), t.station.cloud.size());
@@ -280,7 +306,7 @@ TEST(Texture, RealSevenScenesStationColoursFromItsOwnPhoto) {
   Station& s = p.stations[0];
   LoadStationData(p, s);
   ASSERT_GT(s.cloud.size(), 200000u);
-  const TextureMaps maps = ColourStation(p, s);
+  const TextureMaps maps = ColourStation(p, s, PointMaps());
   EXPECT_GT(maps.coloured_points, s.cloud.size() * 9 / 10);
   EXPECT_GT(maps.visible_points[0], s.cloud.size() * 9 / 10);
   const PinholeCamera& cam = *p.cameras.at("color").pinhole();
