@@ -97,11 +97,13 @@ std::vector<uint8_t> NearQueries(const std::vector<Eigen::Vector3f>& cloud, cons
   for (size_t k = 0; k < queries.size(); ++k) {
     const Vec3& q = queries[k];
     if (!q.allFinite()) continue;
-    const int64_t cx = static_cast<int64_t>(std::floor(q.x() * inv)), cy = static_cast<int64_t>(std::floor(q.y() * inv)),
+    const int64_t cx = static_cast<int64_t>(std::floor(q.x() * inv)),
+                  cy = static_cast<int64_t>(std::floor(q.y() * inv)),
                   cz = static_cast<int64_t>(std::floor(q.z() * inv));
     for (int dx = -1; dx <= 1; ++dx)
       for (int dy = -1; dy <= 1; ++dy)
-        for (int dz = -1; dz <= 1; ++dz) entries.emplace_back(pack(cx + dx, cy + dy, cz + dz), static_cast<uint32_t>(k));
+        for (int dz = -1; dz <= 1; ++dz)
+          entries.emplace_back(pack(cx + dx, cy + dy, cz + dz), static_cast<uint32_t>(k));
   }
   if (entries.empty()) return near;
   std::sort(entries.begin(), entries.end());
@@ -143,9 +145,9 @@ std::vector<uint8_t> NearQueries(const std::vector<Eigen::Vector3f>& cloud, cons
           const Eigen::Vector3f& pf = cloud[i];
           if (!pf.allFinite()) continue;
           const Vec3 p = pf.cast<double>();
-          const uint64_t key = pack(static_cast<int64_t>(std::floor(p.x() * inv)),
-                                    static_cast<int64_t>(std::floor(p.y() * inv)),
-                                    static_cast<int64_t>(std::floor(p.z() * inv)));
+          const uint64_t key =
+              pack(static_cast<int64_t>(std::floor(p.x() * inv)), static_cast<int64_t>(std::floor(p.y() * inv)),
+                   static_cast<int64_t>(std::floor(p.z() * inv)));
           uint64_t h = hash(key) & mask;
           while (slot_key[h] != kEmpty && slot_key[h] != key) h = (h + 1) & mask;
           if (slot_key[h] == kEmpty) continue;

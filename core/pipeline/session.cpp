@@ -130,8 +130,7 @@ constexpr size_t kAcceptanceSample = 20000;
 // Fraction of the source's sample points that have a point of the target within `radius` under
 // target_from_source (one streaming pass over the target: no index of a whole station is built for a few
 // thousand questions).
-double NearShare(const Cloud& target, double radius, const Cloud& source, const Mat4& target_from_source,
-                 int threads) {
+double NearShare(const Cloud& target, double radius, const Cloud& source, const Mat4& target_from_source, int threads) {
   const std::vector<size_t> sample = Sample(source.size(), kAcceptanceSample);
   const Mat3 R = target_from_source.topLeftCorner<3, 3>();
   const Vec3 t = target_from_source.topRightCorner<3, 1>();

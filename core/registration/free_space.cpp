@@ -11,6 +11,7 @@
 #include <unordered_map>
 
 #include "core/common/error.h"
+#include "core/common/parallel_for.h"
 
 namespace stationreg {
 namespace {
@@ -209,30 +210,48 @@ RangeNoise EstimateRangeNoise(const Cloud& cloud, const Eigen::Vector3d& origin,
 StationView::StationView(const Cloud& cloud, const Eigen::Vector3d& origin, const RangeNoise& noise,
                          double viewpoint_spread_m)
     : origin_(origin), noise_(noise), viewpoint_spread_(std::max(0.0, viewpoint_spread_m)) {
+  // The statistics of the view (mean direction, covered solid angle) come from an even share of a large cloud
+  // (every stride-th point, at least kStatPoints of them); the bins' nearest ranges from every point.
+  constexpr size_t kStatPoints = size_t{1} << 21;
+  const size_t stride = std::max<size_t>(1, cloud.size() / kStatPoints);
+  auto valid = [&](const Eigen::Vector3f& pf, Vec3* d, double* r) {
+    *d = pf.cast<double>() - origin_;
+    *r = d->norm();
+    return *r > 1e-6 && std::isfinite(*r);
+  };
   // A directional sensor (a depth camera looks along its z) is turned so that its mean direction lies on the
   // equator of the spherical bins, where they are square; a scanner that sees all around keeps its frame.
   Vec3 mean = Vec3::Zero();
-  size_t n = 0;
-  for (const auto& pf : cloud.positions) {
-    const Vec3 d = pf.cast<double>() - origin_;
-    const double r = d.norm();
-    if (!(r > 1e-6) || !std::isfinite(r)) continue;
+  size_t n = 0, sampled = 0;
+  for (size_t i = 0; i < cloud.size(); i += stride) {
+    Vec3 d;
+    double r;
+    if (!valid(cloud.positions[i], &d, &r)) continue;
     mean += d / r;
-    ++n;
+    ++sampled;
+  }
+  if (stride == 1) {
+    n = sampled;
+  } else {
+    for (const auto& pf : cloud.positions) {
+      const Vec3 d = pf.cast<double>() - origin_;
+      const double r2 = d.squaredNorm();
+      n += r2 > 1e-12 && std::isfinite(r2) ? 1 : 0;
+    }
   }
   // Directional: nearly every return within 80 degrees of the mean direction (a scanner that sees all
   // around, whose mean direction merely leans towards the ground, keeps its frame, poles up and down).
   bool directional = false;
-  if (n > 0 && mean.norm() > 1e-9) {
+  if (sampled > 0 && mean.norm() > 1e-9) {
     const Vec3 m = mean.normalized();
     size_t outside = 0;
-    for (const auto& pf : cloud.positions) {
-      const Vec3 d = pf.cast<double>() - origin_;
-      const double r = d.norm();
-      if (!(r > 1e-6) || !std::isfinite(r)) continue;
+    for (size_t i = 0; i < cloud.size(); i += stride) {
+      Vec3 d;
+      double r;
+      if (!valid(cloud.positions[i], &d, &r)) continue;
       if (d.dot(m) < std::cos(80.0 * M_PI / 180) * r) ++outside;
     }
-    directional = outside <= n / 100;
+    directional = outside <= sampled / 100;
   }
   if (directional) {
     const Vec3 x = mean.normalized();
@@ -247,8 +266,8 @@ StationView::StationView(const Cloud& cloud, const Eigen::Vector3d& origin, cons
   {
     const int ca = 360, ce = 180;
     std::vector<char> occ(ca * ce, 0);
-    for (const auto& pf : cloud.positions) {
-      const Vec3 d = view_from_station_ * (pf.cast<double>() - origin_);
+    for (size_t i = 0; i < cloud.size(); i += stride) {
+      const Vec3 d = view_from_station_ * (cloud.positions[i].cast<double>() - origin_);
       const double r = d.norm();
       if (!(r > 1e-6) || !std::isfinite(r)) continue;
       const int a = std::clamp(static_cast<int>((std::atan2(d.y(), d.x()) + M_PI) / (2 * M_PI) * ca), 0, ca - 1);
@@ -271,11 +290,26 @@ StationView::StationView(const Cloud& cloud, const Eigen::Vector3d& origin, cons
   naz_ = static_cast<int>(std::ceil(2 * M_PI / bin_));
   nel_ = static_cast<int>(std::ceil(M_PI / bin_));
   nearest_.assign(static_cast<size_t>(naz_) * nel_, kNone);
-  for (const auto& pf : cloud.positions) {
-    const Vec3 d = pf.cast<double>() - origin_;
-    const int b = Bin(d);
-    if (b < 0) continue;
-    nearest_[b] = std::min(nearest_[b], static_cast<float>(d.norm()));
+  {
+    // Each chunk its own minima, merged (a minimum is the same in any order).
+    const int chunks = std::max(1, std::min(ResolveThreads(0), 8));
+    std::vector<std::vector<float>> part(chunks);
+    ParallelChunks(
+        cloud.size(), chunks,
+        [&](size_t b, size_t e, int c) {
+          std::vector<float>& mine = c == 0 ? nearest_ : part[c];
+          if (c != 0) mine.assign(nearest_.size(), kNone);
+          for (size_t i = b; i < e; ++i) {
+            const Vec3 d = cloud.positions[i].cast<double>() - origin_;
+            const int bin = Bin(d);
+            if (bin < 0) continue;
+            mine[bin] = std::min(mine[bin], static_cast<float>(d.norm()));
+          }
+        },
+        size_t{1} << 18);
+    for (int c = 1; c < chunks; ++c)
+      if (!part[c].empty())
+        for (size_t k = 0; k < nearest_.size(); ++k) nearest_[k] = std::min(nearest_[k], part[c][k]);
   }
   lo_.assign(nearest_.size(), kNone);
   hi_.assign(nearest_.size(), -kNone);

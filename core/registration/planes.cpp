@@ -632,9 +632,9 @@ void AssignFullCloudInliers(const Cloud& cloud, const Working& w, const std::vec
 // within a band about the current plane; the band starts at the inlier distance and then follows the
 // points' own spread (three robust standard deviations, from the median absolute distance), so that a
 // parallel surface a few centimetres off (a skin box on a facade, a slab on the floor) no longer pulls the
-// plane. Three rounds. Sums run over fixed blocks of points, added in block order, so the result does not
-// depend on the thread count. Returns planes with new normal, offset, centroid and rms (of the band's
-// points); the outline is moved onto the refit plane. Inliers are assigned afterwards.
+// plane. Three rounds (the first two on an even share of a large cloud). Sums run over fixed blocks of points, added in
+// block order, so the result does not depend on the thread count. Returns planes with new normal, offset, centroid and
+// rms (of the band's points); the outline is moved onto the refit plane. Inliers are assigned afterwards.
 void RefitOnFullPoints(const Cloud& cloud, const Working& w, const std::vector<int>& label, double thr, int threads,
                        std::vector<Plane>* planes_io) {
   std::vector<Plane>& planes = *planes_io;
@@ -655,8 +655,13 @@ void RefitOnFullPoints(const Cloud& cloud, const Working& w, const std::vector<i
   std::vector<Moments> sums(blocks * np);
   const int chunks = std::max(1, threads);
   std::vector<uint32_t> hist(static_cast<size_t>(chunks) * np * kBins);
+  // The rounds that only find the band work on every step-th point when the cloud is larger than kBandPoints
+  // (their median and plane are statistics, settled long before that); the last round takes every point.
+  constexpr size_t kBandPoints = size_t{4} << 20;
+  const size_t band_step = std::max<size_t>(1, n / kBandPoints);
   for (int round = 0; round < kRounds; ++round) {
     std::fill(hist.begin(), hist.end(), 0u);
+    const size_t step = round + 1 < kRounds ? band_step : 1;
     // Blocks handed out to a fixed number of chunks; every block's sums are its own.
     ParallelFor(blocks, chunks, [&](size_t b0, size_t b1, int t) {
       uint32_t* h = &hist[static_cast<size_t>(t) * np * kBins];
@@ -665,7 +670,7 @@ void RefitOnFullPoints(const Cloud& cloud, const Working& w, const std::vector<i
         for (size_t k = 0; k < np; ++k)
           for (double& x : m[k].v) x = 0;
         const size_t e = std::min(n, (b + 1) * kBlock);
-        for (size_t i = b * kBlock; i < e; ++i) {
+        for (size_t i = (b * kBlock + step - 1) / step * step; i < e; i += step) {
           const uint32_t v = w.voxel_of_point[i];
           if (v == kNoVoxel) continue;
           const int l = label[v];

@@ -57,7 +57,8 @@ double CpuSeconds() {
 }
 
 // The child: registers DIR's pair, one line per step: "step NAME SECONDS PEAK_MB ROT_DEG TRANS_MM CPU_SECONDS" (-1
-// where a step has no pose; CPU time is the process's over the step, all threads), then "points N" and, with a peer folder, writes both clouds there as binary PLY.
+// where a step has no pose; CPU time is the process's over the step, all threads), then "points N" and, with a peer
+// folder, writes both clouds there as binary PLY.
 int Child(const std::string& project_path, int threads, const std::string& ply_dir) {
   Session session(LoadProject(project_path));
   PipelineOptions o;
