@@ -6,8 +6,8 @@
 #   bash packaging/setup.sh build  install and build only
 #   bash packaging/setup.sh bench  also install the benchmarks' peers (Open3D), then build
 #   bash packaging/setup.sh sanitize  the AddressSanitizer + UBSan build (clang) with its core tests and fuzz targets
-# `test` runs the normal suite, then the sanitizer build's parser and file tests (STATIONREG_SANITIZE_TESTS)
-# and each fuzz target for STATIONREG_FUZZ_SECONDS (default 20).
+# `test` runs the normal suite, then the sanitizer build's core tests and each fuzz target for
+# STATIONREG_FUZZ_SECONDS (default 20).
 # Safe to run again: apt skips what is installed, the build is incremental (ccache when present).
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -15,14 +15,11 @@ build="${STATIONREG_BUILD_DIR:-$here/build}"
 jobs="$(nproc 2>/dev/null || echo 2)"
 sbuild="${STATIONREG_SANITIZE_BUILD_DIR:-$here/build-sanitize}"
 fuzz_seconds="${STATIONREG_FUZZ_SECONDS:-20}"
-# The core tests run under AddressSanitizer + UBSan: the readers, writers and checks of every file the
-# product reads (the registration tests take too long under the sanitizers for CI's 90 minutes), as
-# test programs (built) and a ctest regular expression (run).
-sanitize_targets=(stationreg ply_test cloud_io_test project_io_test e57_test robust_input_test signal_cleanup_test
-  pipeline_result_test transform_test cli_outputs_test cli_info_test)
-sanitize_tests="${STATIONREG_SANITIZE_TESTS:-^(Ply|CloudIo|ProjectIo|E57RoundTrip|E57Broken|Robust[A-Za-z]*|SignalCleanup|ResultJson|MatchesCsv|Transform|Outputs|CliInfo[A-Za-z]*)\.}"
-fuzz_targets=(fuzz_ply fuzz_pcd fuzz_xyz fuzz_raw_csv fuzz_depth_image fuzz_project_json fuzz_result_json fuzz_e57
-  fuzz_ptx fuzz_pts fuzz_las fuzz_scan_files)
+# Every core test runs under AddressSanitizer + UBSan (`ctest -L core` in the sanitizer build) except
+# STATIONREG_SANITIZE_EXCLUDE (a ctest regular expression, empty: none); STATIONREG_SANITIZE_TESTS narrows the
+# run to a regular expression (default: all). Measured figures: ARCHITECTURE.md, "Sanitizer build and fuzzing".
+sanitize_exclude="${STATIONREG_SANITIZE_EXCLUDE-}"
+sanitize_tests="${STATIONREG_SANITIZE_TESTS:-.}"
 
 PACKAGES=(build-essential cmake ninja-build pkg-config ccache git
   libeigen3-dev libopencv-dev libpcl-dev libvtk9-dev libglfw3-dev libimgui-dev
@@ -74,7 +71,8 @@ sanitize_build() {
   local t0=$SECONDS
   CC=clang CXX=clang++ cmake -S "$here" -B "$sbuild" -G Ninja -DCMAKE_BUILD_TYPE=Release -DSTATIONREG_FUZZ=ON \
     -DSTATIONREG_FUZZ_SECONDS="$fuzz_seconds"
-  cmake --build "$sbuild" -j "$jobs" --target "${fuzz_targets[@]}" "${sanitize_targets[@]}"
+  # Everything this configuration has: core, program, every core test, the fuzz targets (no UI, no benchmarks).
+  cmake --build "$sbuild" -j "$jobs"
   echo "setup: the sanitizer build took $((SECONDS - t0)) s"
 }
 
@@ -82,7 +80,7 @@ sanitize_test() {
   cd "$sbuild"
   local t0=$SECONDS
   ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
-    ctest --output-on-failure -j "$jobs" --timeout 900 -L core -R "$sanitize_tests"
+    ctest --output-on-failure -j "$jobs" --timeout 900 -L core -R "$sanitize_tests" ${sanitize_exclude:+-E "$sanitize_exclude"}
   echo "setup: sanitized core tests took $((SECONDS - t0)) s"
   t0=$SECONDS
   ctest --output-on-failure -j "$jobs" -L fuzz
