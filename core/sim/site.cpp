@@ -338,6 +338,13 @@ SiteLayout BuildSite(uint64_t seed, int station_count, SiteShape shape) {
     const double at = rng.Uniform(s0, s1);
     return along(at, rng.Uniform(d0, d1));
   };
+  // A point uniform in [x0, x1] x [y0, y1]: y is drawn first, then x, in statements of their own, so that
+  // every compiler makes the same site from a seed (the order of a call's arguments is unspecified).
+  auto uniform_xy = [&](double x0, double x1, double y0, double y1) {
+    const double y = rng.Uniform(y0, y1);
+    const double x = rng.Uniform(x0, x1);
+    return Eigen::Vector2d(x, y);
+  };
   if (street) {
     for (int i = 0; i < n; ++i) {
       const double f = n == 1 ? 0.5 : double(i) / (n - 1);
@@ -630,7 +637,7 @@ SiteLayout BuildSite(uint64_t seed, int station_count, SiteShape shape) {
     const double hx = cabin ? 3.0 : 3.03, hy = cabin ? 1.25 : 1.22, hz = cabin ? 1.35 : 1.295;
     Eigen::Vector2d c;
     if (street) c = street_point(0, path_len, 3.0, 15.0);
-    else c = Eigen::Vector2d(rng.Uniform(-22, 6), rng.Uniform(-22, 14));
+    else c = uniform_xy(-22, 6, -22, 14);
     const double yaw = rng.Uniform(0, kPi);
     Footprint f{c, hx, hy, std::cos(yaw), std::sin(yaw)};
     if (!free_at(f, 2.5, !street)) continue;
@@ -716,8 +723,7 @@ SiteLayout BuildSite(uint64_t seed, int station_count, SiteShape shape) {
     // Lamp posts.
     const int lamps = street ? std::max(2, static_cast<int>(path_len / 25)) : 2;
     for (int k = 0, tries = 0; k < lamps && tries < 50 * lamps; ++tries) {
-      const Eigen::Vector2d c =
-          street ? street_point(0, path_len, 2.5, 14.0) : Eigen::Vector2d(rng.Uniform(-18, -2), rng.Uniform(-18, -2));
+      const Eigen::Vector2d c = street ? street_point(0, path_len, 2.5, 14.0) : uniform_xy(-18, -2, -18, -2);
       Footprint f{c, 0.08, 0.08, 1, 0};
       if (!free_at(f, 1.5, !street)) continue;
       placed.push_back(f);
@@ -730,8 +736,7 @@ SiteLayout BuildSite(uint64_t seed, int station_count, SiteShape shape) {
   // --- Pallet stacks with bags, and clutter on the ground.
   const int pallet_stacks = street ? std::max(6, static_cast<int>(path_len / 8)) : 6;
   for (int k = 0, tries = 0; k < pallet_stacks && tries < 50 * pallet_stacks; ++tries) {
-    const Eigen::Vector2d c =
-        street ? street_point(0, path_len, 2.5, 15.0) : Eigen::Vector2d(rng.Uniform(-20, 4), rng.Uniform(-20, 4));
+    const Eigen::Vector2d c = street ? street_point(0, path_len, 2.5, 15.0) : uniform_xy(-20, 4, -20, 4);
     const double yaw = rng.Uniform(0, kPi);
     Footprint f{c, 0.6, 0.4, std::cos(yaw), std::sin(yaw)};
     if (!free_at(f, 1.8, !street)) continue;
@@ -752,8 +757,7 @@ SiteLayout BuildSite(uint64_t seed, int station_count, SiteShape shape) {
   }
   const int clutter = street ? std::max(45, static_cast<int>(path_len * 1.2)) : 45;
   for (int k = 0, tries = 0; k < clutter && tries < (street ? 45 * clutter : 2000); ++tries) {
-    const Eigen::Vector2d c =
-        street ? street_point(-4, path_len + 4, 0.5, 16.0) : Eigen::Vector2d(rng.Uniform(-26, 8), rng.Uniform(-26, 8));
+    const Eigen::Vector2d c = street ? street_point(-4, path_len + 4, 0.5, 16.0) : uniform_xy(-26, 8, -26, 8);
     const double hx = rng.Uniform(0.05, 0.45), hy = rng.Uniform(0.05, 0.35), hz = rng.Uniform(0.04, 0.35);
     const double yaw = rng.Uniform(0, kPi);
     Footprint f{c, hx, hy, std::cos(yaw), std::sin(yaw)};

@@ -58,6 +58,9 @@ TEST(SignalCleanup, ASignalMidExportLeavesNoTemporaryFile) {
     const pid_t pid = ::fork();
     ASSERT_GE(pid, 0);
     if (pid == 0) {
+      // The export's own handlers, whatever this test inherited: a signal ignored at start (nohup, a
+      // background job) stays ignored by design.
+      for (int s : {SIGTERM, SIGINT, SIGHUP}) ::signal(s, SIG_DFL);
       const std::string project = dir + "/p.stationreg.json", result = dir + "/r.json", out = dir + "/out.ply";
       ::execl(STATIONREG_BINARY, STATIONREG_BINARY, "export", project.c_str(), result.c_str(), "--out", out.c_str(),
               "--quiet", static_cast<char*>(nullptr));

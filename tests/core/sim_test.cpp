@@ -342,6 +342,25 @@ TEST(Simulator, WrittenProjectLoadsWithItsCloudsAndPhotos) {
   }
 }
 
+// A seed makes one site whatever the compiler: every random draw is in a statement of its own, never two in
+// one call's arguments (their order is unspecified: GCC and Clang take them in opposite orders). The figures
+// are the site's as the project has always made it for this seed.
+TEST(Simulator, ASeedMakesTheSameSiteWithEveryCompiler) {
+  SimulationOptions o = Tiny();
+  o.stations = 3;
+  const SiteLayout& layout = Simulator(o).layout();
+  double weighted = 0;
+  for (size_t i = 0; i < layout.site.boxes.size(); ++i) {
+    const Eigen::Vector3d& c = layout.site.boxes[i].centre;
+    weighted += (i % 97 + 1) * (c.x() + 2 * c.y() + 3 * c.z());
+  }
+  for (const SiteChange& c : layout.changes)
+    for (const Box& b : c.boxes) weighted += b.centre.x() + 2 * b.centre.y() + 3 * b.centre.z();
+  EXPECT_EQ(layout.site.boxes.size(), 554u);
+  EXPECT_EQ(layout.changes.size(), 8u);
+  EXPECT_NEAR(weighted, -42707.086587, 1e-5);
+}
+
 TEST(Simulator, TheSiteChangesBetweenSetUpsAndKeepsItsVegetation) {
   SimulationOptions o = Tiny();
   o.stations = 3;
