@@ -122,11 +122,16 @@ std::vector<CommandSpec> MakeCommands() {
                  h.controller().RemoveStation(Station(h.controller(), c.args[0]));
                  return false;
                }});
-  t.push_back({"export", "FILE", 1, 1,
+  t.push_back({"export", "FILE [merged]", 1, 2,
                "write the result in effect (.json, as register --json), the matches (.csv), the report (.html) or the "
-               "merged cloud (.ply .pcd .xyz .las) or the registered job (.e57, one scan per station)",
-               true, none, [](ScriptHost& h, const ScriptCommand& c) {
-                 h.controller().Export(c.args[0]);
+               "merged cloud (.ply .pcd .xyz .las) or the registered job (.e57, one scan per station; with `merged`, "
+               "one merged scan in world coordinates as export --merged)",
+               true,
+               [](const ScriptCommand& c) {
+                 if (c.args.size() == 2) OneOf(c, 1, {"merged"});
+               },
+               [](ScriptHost& h, const ScriptCommand& c) {
+                 h.controller().Export(c.args[0], c.args.size() == 2);
                  return !h.controller().busy();
                }});
   t.push_back({"answer", "WORD|N", 1, 1,
@@ -248,7 +253,7 @@ std::vector<CommandSpec> MakeCommands() {
                  h.controller().PairPickedPlanes();
                  return true;
                }});
-  t.push_back({"click-mode", "navigate|select-plane|seed-plane|pick-points", 1, 1,
+  t.push_back({"click-mode", "navigate|select-plane|seed-plane|pick-points|move-source", 1, 1,
                "what a left click in the 3D view does", false,
                [](const ScriptCommand& c) { ParseClickMode(c.args[0]); },
                [](ScriptHost& h, const ScriptCommand& c) {
@@ -373,12 +378,100 @@ std::vector<CommandSpec> MakeCommands() {
                  h.controller().ClearHandPoints();
                  return true;
                }});
+  t.push_back({"photo-point", "target|source PHOTO U V", 4, 4,
+               "a click at pixel (U, V) of the pair's target or source photo PHOTO (0-based) in the Align by hand tab: "
+               "the point that photo sees there becomes one half of a point pair",
+               true,
+               [](const ScriptCommand& c) {
+                 OneOf(c, 0, {"target", "source"});
+                 Numbers(c, 1, 4, "PHOTO U V");
+               },
+               [](ScriptHost& h, const ScriptCommand& c) {
+                 Controller& ctl = h.controller();
+                 const int i = Station(ctl, c.args[0] == "target" ? ctl.model().target() : ctl.model().source(), true);
+                 ctl.PickOnPhoto(i, std::stoi(c.args[1]), std::stod(c.args[2]), std::stod(c.args[3]));
+                 return true;
+               }});
+  t.push_back({"print-photo-marks", "", 0, 0,
+               "print where the pair's photos see each picked point (one `photo-mark T1|S1|T?|S? photo=K u= v=` line "
+               "for each photo that sees it)",
+               true, none, [](ScriptHost& h, const ScriptCommand&) {
+                 const Controller& ctl = h.controller();
+                 const Model& m = ctl.model();
+                 const auto& hp = ctl.hand_points();
+                 if (!ctl.session() || hp.target != m.target() || hp.source != m.source()) return true;
+                 const Project& project = ctl.session()->project();
+                 auto print = [&](bool target, const Vec3& local, const std::string& name) {
+                   const int i = m.Find(target ? m.target() : m.source());
+                   for (int k = 0; k < int(project.stations[size_t(i)].images.size()); ++k)
+                     if (const auto px = ctl.PhotoPixel(i, k, local))
+                       std::cout << Fmt("photo-mark %s photo=%d u=%.2f v=%.2f\n", name.c_str(), k, px->x(), px->y());
+                 };
+                 for (size_t q = 0; q < hp.pairs.size(); ++q) {
+                   print(true, hp.pairs[q].first, Fmt("T%zu", q + 1));
+                   print(false, hp.pairs[q].second, Fmt("S%zu", q + 1));
+                 }
+                 if (hp.target_point) print(true, *hp.target_point, "T?");
+                 if (hp.source_point) print(false, *hp.source_point, "S?");
+                 std::cout << std::flush;
+                 return true;
+               }});
   t.push_back({"align-by-hand", "", 0, 0,
                "align the selected pair from its picked point pairs (three or more), then the fine stage and the "
                "acceptance tests, as `stationreg align --points`",
                true, none, [](ScriptHost& h, const ScriptCommand&) {
                  h.controller().AlignByHand();
                  return false;
+               }});
+  t.push_back({"move-source", "DX DY DZ YAW_DEG", 4, 4,
+               "move the selected pair's source by hand from where it is drawn: a turn of YAW_DEG (counter-clockwise "
+               "seen from above) about the vertical through its set-up point, then DX DY DZ metres (world)",
+               true, [](const ScriptCommand& c) { Numbers(c, 0, 4, "DX DY DZ YAW_DEG"); },
+               [](ScriptHost& h, const ScriptCommand& c) {
+                 h.controller().MoveSource(Vec3(std::stod(c.args[0]), std::stod(c.args[1]), std::stod(c.args[2])),
+                                           std::stod(c.args[3]));
+                 return true;
+               }});
+  t.push_back({"drag-source", "X0 Y0 X1 Y1 [turn]", 4, 5,
+               "a left drag in the 3D view in click-mode move-source: the source moves over the ground (with `turn`, "
+               "shift held: it turns about its set-up point)",
+               true,
+               [](const ScriptCommand& c) {
+                 Numbers(c, 0, 4, "X0 Y0 X1 Y1 (view pixels)");
+                 if (c.args.size() == 5) OneOf(c, 4, {"turn"});
+               },
+               [](ScriptHost& h, const ScriptCommand& c) {
+                 if (h.controller().model().click_mode != ClickMode::kMoveSource)
+                   throw InputError("drag-source moves nothing unless click-mode is move-source");
+                 h.DragView(std::stod(c.args[0]), std::stod(c.args[1]), std::stod(c.args[2]), std::stod(c.args[3]),
+                            c.args.size() == 5, 16);
+                 return true;
+               }});
+  t.push_back({"align-moved", "", 0, 0,
+               "align the selected pair from where its source was placed by hand, then the fine stage and the "
+               "acceptance tests, as `stationreg align --transform` with the transform it logs",
+               true, none, [](ScriptHost& h, const ScriptCommand&) {
+                 h.controller().AlignFromMovedSource();
+                 return false;
+               }});
+  t.push_back({"print-moved", "", 0, 0,
+               "print where the selected pair's source was placed by hand (`moved-source target_from_source=` and "
+               "16 numbers, row-major; `moved-source none` when it was not moved)",
+               true, none, [](ScriptHost& h, const ScriptCommand&) {
+                 const std::optional<Mat4> t = h.controller().MovedSource();
+                 std::string line = "moved-source";
+                 if (!t) line += " none";
+                 else {
+                   line += " target_from_source=";
+                   for (int k = 0; k < 16; ++k) line += Fmt("%s%.17g", k ? "," : "", (*t)(k / 4, k % 4));
+                 }
+                 std::cout << line << std::endl;
+                 return true;
+               }});
+  t.push_back({"reset-moved", "", 0, 0, "draw the selected pair's source at its pose again", true, none,
+               [](ScriptHost& h, const ScriptCommand&) {
+                 h.controller().ResetMovedSource();
+                 return true;
                }});
   t.push_back({"save-hand-points", "FILE.csv", 1, 1,
                "write the picked point pairs as `stationreg align --points` reads them", true, none,
