@@ -375,11 +375,11 @@ IcpResult PointToPlaneIcp(const Cloud& target, const Cloud& source, const Mat4& 
     res.weakest_direction = Direction(rot ? 0 : 1, (rot ? v.head<3>() : v.tail<3>()).normalized());
   }
   {
-    // Standard errors: covariance = point_sigma^2 (N H)^-1, in the scaled unknowns (rotation times gyr).
+    // Standard errors: covariance = point_sigma^2 (N H)^-1, in the unknowns of H (rotation about the
+    // correspondences' centroid cc, target frame, times their radius of gyration gc).
     const double point_sigma = std::sqrt(2.0) * res.surface_sigma_m;
     const double n = static_cast<double>(corr.size());
-    const Mat3 R = T.topLeftCorner<3, 3>();
-    res.rotation_centre = R * sc + T.topRightCorner<3, 1>();
+    res.rotation_centre = cc;
     if (ev(0) > lmax * 1e-12) {
       Mat6 inv = Mat6::Zero();
       for (int k = 0; k < 6; ++k) inv += es.eigenvectors().col(k) * es.eigenvectors().col(k).transpose() / ev(k);
@@ -387,7 +387,7 @@ IcpResult PointToPlaneIcp(const Cloud& target, const Cloud& source, const Mat4& 
       // In the target frame: the unknowns are the target-frame rotation vector and translation.
       const double rr = Eigen::SelfAdjointEigenSolver<Mat3>(cov.topLeftCorner<3, 3>()).eigenvalues()(2);
       const double tt = Eigen::SelfAdjointEigenSolver<Mat3>(cov.bottomRightCorner<3, 3>()).eigenvalues()(2);
-      res.pose_sigma_rotation_rad = std::sqrt(std::max(0.0, rr)) / gyr;
+      res.pose_sigma_rotation_rad = std::sqrt(std::max(0.0, rr)) / gc;
       res.pose_sigma_translation_m = std::sqrt(std::max(0.0, tt));
       res.weakest_slide_m = point_sigma / std::sqrt(ev(0));
     } else {

@@ -77,7 +77,7 @@ struct IcpResult {
   // The pose's standard errors from the measured noise (point sigma: both clouds' surface noise, never the
   // residual, so a poor fit does not make them larger) over the constraint the correspondences give in each
   // direction (the inverse of the unnormalised 6x6 normal matrix): the largest translation error at
-  // rotation_centre (target frame, the source sample's centroid) and the largest rotation error about it.
+  // rotation_centre (target frame, the correspondences' centroid) and the largest rotation error about it.
   // A point at distance rho from the centre moves by about pose_sigma_translation_m + pose_sigma_rotation_rad
   // * rho. Infinite when a direction is free.
   double pose_sigma_translation_m = 0, pose_sigma_rotation_rad = 0;
