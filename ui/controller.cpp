@@ -703,15 +703,19 @@ void Controller::Register(Stage stage) {
            });
 }
 
-void Controller::RegisterAll() {
+std::optional<PipelineOptions> Controller::WholeProjectOptions(const std::string& what) {
   if (!session_) {
     ReportError("no project is open", "open a project first");
-    return;
+    return std::nullopt;
+  }
+  if (job_.running()) {
+    ReportError("cannot " + what + " while '" + job_.name + "' runs", "wait for it or press Cancel");
+    return std::nullopt;
   }
   for (const auto& v : model_.stations())
     if (!v.loaded) {
-      ReportError("station " + v.id + " is not loaded", "fix its files or remove it, then register all");
-      return;
+      ReportError("station " + v.id + " is not loaded", "fix its files or remove it, then " + what);
+      return std::nullopt;
     }
   PipelineOptions options = options_;
   options.stage = Stage::kAll;
@@ -719,8 +723,15 @@ void Controller::RegisterAll() {
     options.Check();
   } catch (const std::exception& e) {
     ReportError(std::string("invalid option: ") + e.what(), "correct it in the Registration panel");
-    return;
+    return std::nullopt;
   }
+  return options;
+}
+
+void Controller::RegisterAll() {
+  const std::optional<PipelineOptions> checked = WholeProjectOptions("register all");
+  if (!checked) return;
+  const PipelineOptions options = *checked;
   model_.pose_view = PoseView::kCurrent;
   {
     std::lock_guard<std::mutex> lock(pair_progress_mutex_);
@@ -770,27 +781,9 @@ JobControl::Callback Controller::PairProgressCallback() {
 }
 
 void Controller::FindPairs() {
-  if (!session_) {
-    ReportError("no project is open", "open a project first");
-    return;
-  }
-  if (job_.running()) {
-    ReportError("cannot find pairs while '" + job_.name + "' runs", "wait for it or press Cancel");
-    return;
-  }
-  for (const auto& v : model_.stations())
-    if (!v.loaded) {
-      ReportError("station " + v.id + " is not loaded", "fix its files or remove it, then find pairs");
-      return;
-    }
-  PipelineOptions options = options_;
-  options.stage = Stage::kAll;
-  try {
-    options.Check();
-  } catch (const std::exception& e) {
-    ReportError(std::string("invalid option: ") + e.what(), "correct it in the Registration panel");
-    return;
-  }
+  const std::optional<PipelineOptions> checked = WholeProjectOptions("find pairs");
+  if (!checked) return;
+  const PipelineOptions options = *checked;
   Project& project = session_->project();
   // The candidates from the starting poses see the poses of the project file, as `stationreg register
   // --pairs auto` does, not the ones derived in this session.
@@ -1225,6 +1218,47 @@ void Controller::AddHandPoint(int station, size_t point) {
   MarkSync();
 }
 
+void Controller::PickOnPhoto(int station, int image, double u, double v) {
+  if (!session_ || station < 0 || station >= int(session_->project().stations.size()))
+    throw InputError("no such station");
+  const Station& st = session_->project().stations[size_t(station)];
+  const StationData& d = session_->Data(station);
+  if (image < 0 || image >= int(d.maps.image_maps.size()))
+    throw InputError(Fmt("station %s has no photo %d with a pixel -> point map (%zu mapped)", st.id.c_str(), image,
+                         d.maps.image_maps.size()));
+  const PixelPointMap& map = d.maps.image_maps[size_t(image)];
+  const int32_t point = map.PointAt(u, v, options_.texture.lookup_radius_px);
+  if (point < 0) {
+    model_.Log(LogEntry::Level::kWarning,
+               Fmt("photo %d of %s sees no point of the station at pixel (%.1f, %.1f)", image, st.id.c_str(), u, v));
+    return;
+  }
+  model_.Info(Fmt("photo %d of %s: pixel (%.1f, %.1f) sees point %d", image, st.id.c_str(), u, v, point));
+  AddHandPoint(station, size_t(point));
+}
+
+std::optional<Eigen::Vector2d> Controller::PhotoPixel(int station, int image, const Vec3& local) const {
+  if (!session_ || station < 0 || station >= int(session_->project().stations.size())) return std::nullopt;
+  const Station& st = session_->project().stations[size_t(station)];
+  const StationData& d = session_->Data(station);
+  if (image < 0 || image >= int(st.images.size()) || image >= int(d.maps.image_maps.size())) return std::nullopt;
+  const StationImage& im = st.images[size_t(image)];
+  const PixelPointMap& map = d.maps.image_maps[size_t(image)];
+  if (im.scan_grid) return std::nullopt;  // the scan's own panorama: its pixels are its points, not a projection
+  // The photo's pose is in the file's frame; the points are held minus the cloud's shift.
+  const Camera& cam = session_->project().Camera(im.camera);
+  const Vec3 c = (InverseRigid(im.station_from_camera) * (local + st.cloud.shift).homogeneous()).head<3>();
+  Eigen::Vector2d px;
+  double depth = 0;
+  if (!cam.Project(c, &px, &depth) || !cam.InImage(px)) return std::nullopt;
+  const int x = int(px.x() + 0.5), y = int(px.y() + 0.5);  // the map's pixel, as the colour mapping takes it
+  if (x < 0 || y < 0 || x >= map.width() || y >= map.height()) return std::nullopt;
+  const float nearest = map.depth()[size_t(y) * map.width() + x];
+  const TextureOptions& t = options_.texture;
+  if (std::isfinite(nearest) && depth > nearest + t.occlusion_abs_m + t.occlusion_rel * nearest) return std::nullopt;
+  return px;
+}
+
 void Controller::RemoveHandPair(int k) {
   if (k < 0 || k >= int(hand_.pairs.size())) throw InputError(Fmt("no point pair %d", k + 1));
   hand_.pairs.erase(hand_.pairs.begin() + k);
@@ -1238,21 +1272,26 @@ void Controller::ClearHandPoints() {
   MarkSync();
 }
 
-void Controller::AlignByHand() {
+bool Controller::HandPairReady() {
   if (!session_) {
     ReportError("no project is open", "open a project first");
-    return;
+    return false;
   }
   const int ti = model_.Find(model_.target()), si = model_.Find(model_.source());
   if (ti < 0 || si < 0 || ti == si) {
     ReportError("choose a target and a different source station", "pick them in the Registration panel");
-    return;
+    return false;
   }
   if (!model_.stations()[ti].loaded || !model_.stations()[si].loaded) {
     ReportError("station " + model_.stations()[model_.stations()[ti].loaded ? si : ti].id + " is not loaded",
                 "see its reason in the Stations panel and fix its files");
-    return;
+    return false;
   }
+  return true;
+}
+
+void Controller::AlignByHand() {
+  if (!HandPairReady()) return;
   if (hand_.target != model_.target() || hand_.source != model_.source() || hand_.pairs.size() < 3) {
     const size_t n = hand_.target == model_.target() && hand_.source == model_.source() ? hand_.pairs.size() : 0;
     ReportError(Fmt("an alignment by hand needs at least three point pairs (%zu picked on %s -> %s)", n,
@@ -1277,15 +1316,76 @@ void Controller::AlignByHand() {
     return;
   }
   hr->estimate_residuals = PairResiduals(hr->pairs, hr->estimate);
+  StartHandAlignment(manual, options, hr);
+}
+
+void Controller::MoveSource(const Vec3& d_world, double yaw_deg) {
+  if (!HandPairReady()) return;
+  const Project& project = session_->project();
+  const int ti = model_.Find(model_.target()), si = model_.Find(model_.source());
+  const Mat4 world_from_target = DisplayPose(model_, project, ti);
+  const Mat4 world_from_source = DisplayPose(model_, project, si);  // where it is drawn, moved or not
+  Model::MovedSource moved{model_.target(), model_.source(), Mat4::Identity()};
+  moved.target_from_source = InverseRigid(world_from_target) * MoveStation(world_from_source, d_world, yaw_deg);
+  model_.moved_source = moved;
+  MarkSync();
+}
+
+void Controller::ResetMovedSource() {
+  if (model_.moved_source) model_.Info(model_.moved_source->source + " is drawn at its pose again");
+  model_.moved_source.reset();
+  MarkSync();
+}
+
+std::optional<Mat4> Controller::MovedSource() const {
+  const auto& m = model_.moved_source;
+  if (m && m->target == model_.target() && m->source == model_.source()) return m->target_from_source;
+  return std::nullopt;
+}
+
+void Controller::AlignFromMovedSource() {
+  if (!HandPairReady()) return;
+  const std::optional<Mat4> moved = MovedSource();
+  if (!moved) {
+    ReportError(Fmt("%s has not been moved by hand", model_.source().c_str()),
+                "set the click mode to move the source, drag it over its place in the top view (shift+drag turns "
+                "it), then align from there");
+    return;
+  }
+  PipelineOptions options = options_;
+  options.stage = Stage::kFine;
+  ManualCoarse manual;
+  manual.target_from_source = *moved;
+  auto hr = std::make_shared<HandResult>();
+  hr->target = model_.target();
+  hr->source = model_.source();
+  hr->estimate = *moved;
+  try {
+    options.Check();
+  } catch (const std::exception& e) {
+    ReportError(e.what(), "correct the options");
+    return;
+  }
+  // The transform the fine stage starts from, as `stationreg align --transform` takes it.
+  std::string numbers;
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) numbers += Fmt("%s%.17g", r || c ? " " : "", (*moved)(r, c));
+  model_.Info(hr->source + " -> " + hr->target + " placed by hand: target_from_source " + numbers);
+  StartHandAlignment(manual, options, hr);
+}
+
+void Controller::StartHandAlignment(const ManualCoarse& manual, const PipelineOptions& options,
+                                    std::shared_ptr<HandResult> hr) {
   model_.pose_view = PoseView::kCurrent;
   const PlaneChoices choices = model_.choices();
   Session* session = session_.get();
+  const bool by_points = !hr->pairs.empty();
   StartJob(
       JobKind::kRegisterPair, "alignment by hand " + hr->source + " -> " + hr->target,
-      [this, session, manual, options, choices, hr](JobControl& job) -> std::function<void()> {
+      [this, session, manual, options, choices, hr, by_points](JobControl& job) -> std::function<void()> {
         hr->result = session->RegisterPairFrom(hr->target, hr->source, manual, options, choices, &job);
         if (hr->result.ok) hr->residuals = PairResiduals(hr->pairs, hr->result.target_from_source);
-        return [this, session, hr]() {
+        return [this, session, hr, by_points]() {
           if (session != session_.get()) return;
           RegistrationStep step;
           step.target = hr->target;
@@ -1294,10 +1394,18 @@ void Controller::AlignByHand() {
           step.result = hr->result;
           model_.PushStep(std::move(step));
           hand_result_ = *hr;
-          Rederive();
           const PairResult& r = hr->result;
-          model_.Info(Fmt("%s -> %s by hand: %zu point pairs, estimate residual %.1f mm", hr->source.c_str(),
-                          hr->target.c_str(), hr->pairs.size(), hr->estimate_rmse_m * 1000));
+          // An accepted result is where the source is drawn from now on.
+          if (r.ok && model_.moved_source && model_.moved_source->target == hr->target &&
+              model_.moved_source->source == hr->source)
+            model_.moved_source.reset();
+          Rederive();
+          if (by_points) {
+            model_.Info(Fmt("%s -> %s by hand: %zu point pairs, estimate residual %.1f mm", hr->source.c_str(),
+                            hr->target.c_str(), hr->pairs.size(), hr->estimate_rmse_m * 1000));
+          } else {
+            model_.Info(hr->source + " -> " + hr->target + " by hand: from where the operator placed the source");
+          }
           for (size_t k = 0; k < hr->pairs.size(); ++k)
             model_.Info(Fmt("  point pair %zu: %.1f mm under the estimate", k + 1, hr->estimate_residuals[k] * 1000) +
                         (k < hr->residuals.size() ? Fmt(", %.1f mm under the result", hr->residuals[k] * 1000)
@@ -1337,7 +1445,7 @@ void Controller::SaveHandPoints(const std::string& path) {
 // ---------------------------------------------------------------------------------------------
 // Export
 
-void Controller::Export(const std::string& path) {
+void Controller::Export(const std::string& path, bool e57_merged) {
   if (!session_) {
     ReportError("nothing to export", "open a project and register it first");
     return;
@@ -1346,7 +1454,7 @@ void Controller::Export(const std::string& path) {
   const bool cloud =
       !(EndsWithI(path, ".json") || EndsWithI(path, ".csv") || EndsWithI(path, ".html") || EndsWithI(path, ".htm"));
   if (EndsWithI(path, ".csv")) {
-    DoExport(path, false);
+    DoExport(path, false, e57_merged);
     return;
   }
   std::vector<std::string> stale;
@@ -1358,7 +1466,7 @@ void Controller::Export(const std::string& path) {
   for (const auto& l : left)
     if (l.find(" (stale") == std::string::npos) unregistered.push_back(l);
   if (stale.empty() && unregistered.empty()) {
-    DoExport(path, false);
+    DoExport(path, false, e57_merged);
     return;
   }
   const std::string what = cloud ? "the merged cloud " + path : path;
@@ -1367,25 +1475,25 @@ void Controller::Export(const std::string& path) {
   if (!stale.empty()) {
     text += std::string(text.empty() ? "" : "\n") +
             "Stale (their poses rest on a link that no longer holds): " + Join(stale, "; ") + ".";
-    Ask({text, {"Leave stale stations out", "Include stale stations", "Cancel"}, [this, path](int k) {
+    Ask({text, {"Leave stale stations out", "Include stale stations", "Cancel"}, [this, path, e57_merged](int k) {
            if (k == 2) {
              model_.Info("export of " + path + " cancelled");
              return;
            }
-           DoExport(path, k == 1);
+           DoExport(path, k == 1, e57_merged);
          }});
   } else {
-    Ask({text, {"Export the others", "Cancel"}, [this, path](int k) {
+    Ask({text, {"Export the others", "Cancel"}, [this, path, e57_merged](int k) {
            if (k == 1) {
              model_.Info("export of " + path + " cancelled");
              return;
            }
-           DoExport(path, false);
+           DoExport(path, false, e57_merged);
          }});
   }
 }
 
-void Controller::DoExport(const std::string& path, bool include_stale) {
+void Controller::DoExport(const std::string& path, bool include_stale, bool e57_merged) {
   try {
     ProjectResult result = ResultInEffect(session_->project(), links_, derivation_, include_stale);
     // As `stationreg register --json` writes it: the options in force (every one, by its dotted name) and,
@@ -1405,9 +1513,11 @@ void Controller::DoExport(const std::string& path, bool include_stale) {
           ProjectForSaving(session_->project(), session_->project().path.empty()
                                                     ? (fs::current_path() / "untitled.stationreg.json").string()
                                                     : session_->project().path);
+      E57ExportOptions eo;
+      eo.merged = e57_merged;
       StartJob(JobKind::kExport, "export " + path,
-               [this, project, result, path](JobControl& job) -> std::function<void()> {
-                 auto stats = std::make_shared<E57ExportStats>(ExportE57(project, result, path, {}, &job));
+               [this, project, result, path, eo](JobControl& job) -> std::function<void()> {
+                 auto stats = std::make_shared<E57ExportStats>(ExportE57(project, result, path, eo, &job));
                  return [this, stats, path]() {
                    model_.Info(Fmt("exported %zu scans, %zu points and %zu images to %s", stats->scans_written,
                                    stats->points_written, stats->images_written, path.c_str()));

@@ -160,15 +160,30 @@ class Controller {
   const std::optional<HandResult>& hand_result() const { return hand_result_; }
   // A point of the selected pair's target or source (its cloud's point index) as one half of a pair.
   void AddHandPoint(int station, size_t point);
+  // A point of the selected pair's target or source picked on one of its photos at pixel (u, v): the point the
+  // photo sees there (the colour mapping's pixel -> point map, occlusion included) becomes one half of a pair.
+  void PickOnPhoto(int station, int image, double u, double v);
+  // Where photo `image` of `station` sees the station's point `local` (its own frame): the pixel, or none when
+  // the point is outside the photo or behind a nearer surface (the colour mapping's occlusion tolerance).
+  std::optional<Eigen::Vector2d> PhotoPixel(int station, int image, const Vec3& local) const;
   void RemoveHandPair(int k);
   void ClearHandPoints();
   void AlignByHand();
+  // The selected pair's source placed by hand: moved by d_world (metres) after a turn of yaw_deg
+  // (counter-clockwise seen from above) about the vertical through its set-up point, from where it is drawn.
+  // AlignFromMovedSource runs the fine stage from there with the same acceptance tests (`stationreg align
+  // --transform` with the transform it logs gives the same result); ResetMovedSource draws it at its pose again.
+  void MoveSource(const Vec3& d_world, double yaw_deg);
+  void ResetMovedSource();
+  std::optional<Mat4> MovedSource() const;  // target_from_source, when the selected pair's source was moved
+  void AlignFromMovedSource();
   // The pairs in `stationreg align --points` form (target x,y,z then source x,y,z a line), written atomically.
   void SaveHandPoints(const std::string& path);
 
-  // Export: result JSON, matches CSV, HTML report or merged cloud (by extension). Asks first when
+  // Export: result JSON, matches CSV, HTML report, merged cloud or the registered job as E57 (by
+  // extension; `e57_merged`: one merged scan in world coordinates, as `export --merged`). Asks first when
   // stale stations would be included or stations are left out.
-  void Export(const std::string& path);
+  void Export(const std::string& path, bool e57_merged = false);
 
   // Jobs.
   void Poll();  // once a frame: applies a finished job's outcome
@@ -241,7 +256,12 @@ class Controller {
   void MakePairsExplicit();
   // Poses and statuses from the links in effect; called after every change of the history.
   void Rederive();
-  void DoExport(const std::string& path, bool include_stale);
+  void DoExport(const std::string& path, bool include_stale, bool e57_merged);
+  // The options for a run over the whole project (stage all), or none after saying why it cannot start: no
+  // project, a job running, a station not loaded, an invalid option.
+  std::optional<PipelineOptions> WholeProjectOptions(const std::string& what);
+  bool HandPairReady();  // a project, a pair of two loaded stations; else reports what is missing
+  void StartHandAlignment(const ManualCoarse& manual, const PipelineOptions& options, std::shared_ptr<HandResult> hr);
   void Ask(Question q);
   static void AppendCloudStations(Project* p, const std::vector<std::string>& clouds, std::string* said);
 
