@@ -574,6 +574,7 @@ void AssignFullCloudInliers(const Cloud& cloud, const Working& w, const std::vec
                             int threads, std::vector<Plane>* planes_out) {
   std::vector<Plane>& planes = *planes_out;
   const size_t n = cloud.size(), np = planes.size();
+  if (np == 0) return;  // no plane found: nothing to assign (and no per-plane tables to index)
   const int chunks = std::max(1, threads);
   auto inlier_of = [&](size_t i) {
     const uint32_t v = w.voxel_of_point[i];

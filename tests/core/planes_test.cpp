@@ -143,6 +143,19 @@ TEST(ExtractPlanes, OutliersDoNotBecomePlanesNorDisturbTheRealOnes) {
   EXPECT_NEAR(floor->offset, 0.0, 0.003);
 }
 
+// Points scattered through a volume hold no plane: none is returned, and the full-cloud inlier pass has
+// nothing to index (it indexed its per-plane tables at zero planes, which UBSan reports).
+TEST(ExtractPlanes, ScatteredPointsGiveNoPlanes) {
+  Cloud c;
+  std::mt19937 rng(7);
+  test::AddOutliers(&c, V(0, 0, 0), V(10, 8, 3), 20000, &rng);
+  for (int threads : {1, 3}) {
+    PlaneOptions o;
+    o.threads = threads;
+    EXPECT_TRUE(ExtractPlanes(c, kOrigin, o).empty()) << threads;
+  }
+}
+
 TEST(ExtractPlanes, EmptyCloudGivesNoPlanesAndBadOptionsAreRejected) {
   EXPECT_TRUE(ExtractPlanes(Cloud{}, V::Zero()).empty());
   PlaneOptions bad;

@@ -348,7 +348,8 @@ TEST(Simulator, WrittenProjectLoadsWithItsCloudsAndPhotos) {
 TEST(Simulator, ASeedMakesTheSameSiteWithEveryCompiler) {
   SimulationOptions o = Tiny();
   o.stations = 3;
-  const SiteLayout& layout = Simulator(o).layout();
+  const Simulator sim(o);
+  const SiteLayout& layout = sim.layout();
   double weighted = 0;
   for (size_t i = 0; i < layout.site.boxes.size(); ++i) {
     const Eigen::Vector3d& c = layout.site.boxes[i].centre;
