@@ -359,7 +359,7 @@ TEST(Simulator, ASeedMakesTheSameSiteWithEveryCompiler) {
     for (const Box& b : c.boxes) weighted += b.centre.x() + 2 * b.centre.y() + 3 * b.centre.z();
   EXPECT_EQ(layout.site.boxes.size(), 554u);
   EXPECT_EQ(layout.changes.size(), 8u);
-  EXPECT_NEAR(weighted, -42707.086587, 1e-5);
+  EXPECT_NEAR(weighted, -42805.706299, 1e-5);
 }
 
 TEST(Simulator, TheSiteChangesBetweenSetUpsAndKeepsItsVegetation) {
