@@ -350,7 +350,8 @@ TEST(Simulator, WrittenProjectLoadsWithItsCloudsAndPhotos) {
 TEST(Simulator, ASeedMakesTheSameSiteWithEveryCompiler) {
   SimulationOptions o = Tiny();
   o.stations = 3;
-  const SiteLayout& layout = Simulator(o).layout();
+  const Simulator sim(o);
+  const SiteLayout& layout = sim.layout();
   double weighted = 0;
   for (size_t i = 0; i < layout.site.boxes.size(); ++i) {
     const Eigen::Vector3d& c = layout.site.boxes[i].centre;
@@ -360,7 +361,7 @@ TEST(Simulator, ASeedMakesTheSameSiteWithEveryCompiler) {
     for (const Box& b : c.boxes) weighted += b.centre.x() + 2 * b.centre.y() + 3 * b.centre.z();
   EXPECT_EQ(layout.site.boxes.size(), 554u);
   EXPECT_EQ(layout.changes.size(), 8u);
-  EXPECT_NEAR(weighted, -42707.086587, 1e-5);
+  EXPECT_NEAR(weighted, -42805.706299, 1e-5);
 }
 
 TEST(Simulator, TheSiteChangesBetweenSetUpsAndKeepsItsVegetation) {
