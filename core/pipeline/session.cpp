@@ -910,6 +910,9 @@ PairResult Session::RegisterPairImpl(const std::string& target, const std::strin
       io.voxel_m = options.icp_refine_voxel_m;
       io.normal_radius_m = options.icp_refine_normal_radius_m;
       io.max_source_points = options.icp_refine_source_points;
+      // It would replace a solve that already fixes every direction, so it needs the ICP's own overlap evidence
+      // (its default floor), not the pair's minimum overlap that lets an ICP fix a direction the planes left free.
+      io.min_fitness = std::max(io.min_fitness, IcpOptions{}.min_fitness);
       const size_t cap = static_cast<size_t>(options.icp_refine_max_points);
       if (T.cloud.size() <= cap && S.cloud.size() <= cap) return PointToPlaneIcp(T.cloud, S.cloud, from, io, j);
       return PointToPlaneIcp(Thinned(T.cloud, cap), Thinned(S.cloud, cap), from, io, j);
