@@ -280,7 +280,16 @@ int main(int argc, char** argv) {
     std::printf("  [%zu/%zu] %-9s %s <- %s: %s", i + 1, ours.size(), o.bin.c_str(), o.a.c_str(), o.b.c_str(),
                 p.ok ? "ok" : "failed");
     if (p.ok) std::printf(" (%s) %.2f deg %.1f cm", o.method.c_str(), o.rot, o.trans * 100);
-    else std::printf(": %s", o.reason.substr(0, 110).c_str());
+    else std::printf(": %s", o.reason.c_str());
+    if (!p.ok && p.refused_evaluation)
+      std::printf(" [refused pose %.2f deg %.1f cm]", p.refused_evaluation->rotation_error_deg,
+                  100 * p.refused_evaluation->translation_error_m);
+    if (p.fine_decision) std::printf(" fine %s", ToString(p.fine_decision->method));
+    if (p.icp)
+      std::printf(", ICP conditioning %.3f, slide along its weakest direction %.1f cm", p.icp->conditioning,
+                  100 * p.icp->weakest_slide_m);
+    if (p.free_space)
+      std::printf(", free space %.2f%% beyond the noise", 100 * (p.free_space->spread - p.free_space->predicted));
     std::printf("  %.2f s (%.2f s with preparation)\n", o.seconds, o.total_seconds);
     std::fflush(stdout);
   }

@@ -212,5 +212,50 @@ TEST(FineOnRealScans, PumpAndARoomOfAnotherSiteAreRefused) {
   EXPECT_FALSE(r.reason.empty());
 }
 
+// The 3DMatch demo pair (fused RGB-D fragments; the source sees little more than a floor and one wall, so the
+// translation along their common line rests on small objects only). From its true pose, and from the coarse
+// step, the pair is within 2 deg and 5 cm, or refused with the direction the geometry leaves free named.
+// Disabled: an open target. Today both starts are accepted about 8.3 cm off, the error lying along the ICP's
+// weakest direction (translation along the floor-wall line) although its conditioning reads 0.07 and a
+// checkerboard split of the correspondences puts the two halves' poses along that direction within 5 mm of
+// each other; a test that refuses it from the noise model alone (a noise-size bias sliding the pose farther
+// than the final correspondence distance) also refused 60 of the 80 7-Scenes pairs, 12 easy ones among them,
+// and a simulated curved site registered within 0.7 mm, so it is not the model.
+TEST(FineOnRealScans, DISABLED_ThreeDMatchPairIsWithinTwoDegreesAndFiveCentimetresOrRefusedNamingTheFreeDirection) {
+  STATIONREG_REQUIRE_SHARED("3dmatch-geotransformer-demo-pair", dir);
+  const Cloud src = NpyCloud(dir + "/src.npy");
+  const Cloud ref = NpyCloud(dir + "/ref.npy");
+  std::vector<double> g;
+  std::vector<size_t> shape;
+  ASSERT_TRUE(ReadNpy(dir + "/gt.npy", &g, &shape));
+  ASSERT_GT(src.size(), 1000u);
+  ASSERT_GT(ref.size(), 1000u);
+  Mat4 gt;
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) gt(r, c) = g[4 * r + c];
+  gt = MakeRigid(ProjectToRotation(gt.topLeftCorner<3, 3>()), gt.topRightCorner<3, 1>());
+  const auto check = [&](const PairResult& r, const char* from) {
+    std::printf("3DMatch from %s: %s", from, Explain(r).c_str());
+    if (r.ok) {
+      ASSERT_TRUE(r.evaluation.has_value());
+      EXPECT_LT(r.evaluation->rotation_error_deg, 2.0) << from << "\n" << Explain(r);
+      EXPECT_LT(r.evaluation->translation_error_m, 0.05) << from << "\n" << Explain(r);
+    } else {
+      const bool named = r.reason.find("translation along") != std::string::npos ||
+                         r.reason.find("rotation about") != std::string::npos;
+      // Refused by the coarse step (no estimate at all) is no claim about the pose either.
+      const bool coarse = r.reason.find("coarse step failed") != std::string::npos;
+      EXPECT_TRUE(named || coarse) << from << ": refused without naming the free direction: " << r.reason;
+    }
+  };
+  check(RegisterFine(TwoStationProject(test::ScratchDir("real_3dmatch_true"), ref, src, gt, gt)), "its true pose");
+  {
+    Session session(TwoStationProject(test::ScratchDir("real_3dmatch_coarse"), ref, src, Mat4::Identity(), gt));
+    PipelineOptions o;
+    o.threads = 2;
+    check(session.RegisterPair("a", "b", o), "the coarse step");
+  }
+}
+
 }  // namespace
 }  // namespace stationreg
