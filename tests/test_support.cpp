@@ -1,17 +1,41 @@
 #include "tests/test_support.h"
 
+#include <gtest/gtest.h>
 #include <unistd.h>
 
 #include <sys/wait.h>
 #include <array>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 
 namespace stationreg::test {
+namespace {
+
+std::filesystem::path ProcessScratchRoot() {
+  return std::filesystem::temp_directory_path() / ("stationreg-test-" + std::to_string(::getpid()));
+}
+
+// The process's scratch folders go when every test in it passed; a failure keeps them for a look, and so does
+// STATIONREG_KEEP_SCRATCH=1.
+class ScratchCleanup : public ::testing::Environment {
+ public:
+  void TearDown() override {
+    const char* keep = std::getenv("STATIONREG_KEEP_SCRATCH");
+    if (keep && *keep && std::string(keep) != "0") return;
+    if (!::testing::UnitTest::GetInstance()->Passed()) return;
+    std::error_code ec;
+    std::filesystem::remove_all(ProcessScratchRoot(), ec);
+  }
+};
+
+::testing::Environment* const scratch_cleanup = ::testing::AddGlobalTestEnvironment(new ScratchCleanup);
+
+}  // namespace
 
 std::string ScratchDir(const std::string& name) {
   namespace fs = std::filesystem;
-  fs::path p = fs::temp_directory_path() / ("stationreg-test-" + std::to_string(::getpid())) / name;
+  fs::path p = ProcessScratchRoot() / name;
   fs::remove_all(p);
   fs::create_directories(p);
   return p.string();

@@ -4,7 +4,8 @@
 
 namespace stationreg::test {
 
-// A fresh empty folder under the system temporary folder, one per test process.
+// A fresh empty folder under the system temporary folder, one per test process; removed after the run when
+// every test of the process passed (kept on a failure, or with STATIONREG_KEEP_SCRATCH=1).
 std::string ScratchDir(const std::string& name);
 // The real shared data folder (../shared/data), or "" when absent.
 std::string SharedData(const std::string& sub);
