@@ -46,6 +46,20 @@ using planes_detail::PointGrid;
 
 namespace {
 
+// Adds one point's raw moments (x y z xx xy xz yy yz zz count) to m[0..9].
+inline void AddPointMoments(double* m, const Eigen::Vector3d& d) {
+  m[0] += d.x();
+  m[1] += d.y();
+  m[2] += d.z();
+  m[3] += d.x() * d.x();
+  m[4] += d.x() * d.y();
+  m[5] += d.x() * d.z();
+  m[6] += d.y() * d.y();
+  m[7] += d.y() * d.z();
+  m[8] += d.z() * d.z();
+  m[9] += 1;
+}
+
 constexpr double kDeg = M_PI / 180.0;
 constexpr double kLabelAngleDeg = 10.0;
 
@@ -276,17 +290,7 @@ void EstimateNormals(Working* w, double radius, int threads, SortBuffers* buf) {
         double* m = mo.v;
         for (int u = 0; u < 10; ++u) m[u] = 0;
         for (size_t r = starts[done]; r < starts[done + 1]; ++r) {
-          const Eigen::Vector3d d = w->pts[order.Item(r)].cast<double>() - ref;
-          m[0] += d.x();
-          m[1] += d.y();
-          m[2] += d.z();
-          m[3] += d.x() * d.x();
-          m[4] += d.x() * d.y();
-          m[5] += d.x() * d.z();
-          m[6] += d.y() * d.y();
-          m[7] += d.y() * d.z();
-          m[8] += d.z() * d.z();
-          m[9] += 1;
+          AddPointMoments(m, w->pts[order.Item(r)].cast<double>() - ref);
         }
       }
       return ring[t & ring_mask].v;
@@ -680,17 +684,7 @@ void RefitOnFullPoints(const Cloud& cloud, const Working& w, const std::vector<i
           const Eigen::Vector3d q = cloud.positions[i].cast<double>() - pl.centroid;
           const double d = std::abs(pl.normal.dot(q));
           if (d > band[l]) continue;
-          double* a = m[l].v;
-          a[0] += q.x();
-          a[1] += q.y();
-          a[2] += q.z();
-          a[3] += q.x() * q.x();
-          a[4] += q.x() * q.y();
-          a[5] += q.x() * q.z();
-          a[6] += q.y() * q.y();
-          a[7] += q.y() * q.z();
-          a[8] += q.z() * q.z();
-          a[9] += 1;
+          AddPointMoments(m[l].v, q);
           ++h[static_cast<size_t>(l) * kBins + std::min(kBins - 1, static_cast<int>(d / band[l] * kBins))];
         }
       }
