@@ -32,6 +32,7 @@
 #include "core/io/project_io.h"
 #include "core/registration/coarse.h"
 #include "core/station/texture.h"
+#include "tests/bench/bench_support.h"
 
 namespace fs = std::filesystem;
 using namespace stationreg;
@@ -125,10 +126,6 @@ Project MakeProject(const std::string& dir, const PairSpec& p) {
   return project;
 }
 
-double Seconds(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-}
-
 OurRow RunOurs(const std::string& dir, const PairSpec& p, const CoarseOptions& options) {
   OurRow row;
   row.pair = p;
@@ -137,13 +134,13 @@ OurRow RunOurs(const std::string& dir, const PairSpec& p, const CoarseOptions& o
   auto t0 = std::chrono::steady_clock::now();
   TextureMaps maps[2];
   for (int k = 0; k < 2; ++k) maps[k] = ColourStation(project, project.stations[k]);
-  row.colour_s = Seconds(t0);
+  row.colour_s = bench::SecondsSince(t0);
   t0 = std::chrono::steady_clock::now();
   StationFeatures features[2];
   for (int k = 0; k < 2; ++k) features[k] = ComputeStationFeatures(project.stations[k], options.surf);
   const CoarseResult r =
       CoarseRegister(project.stations[0], features[0], maps[0], project.stations[1], features[1], maps[1], options);
-  row.outcome.seconds = Seconds(t0);
+  row.outcome.seconds = bench::SecondsSince(t0);
   row.outcome.ran = true;
   row.outcome.ok = r.success;
   row.reason = r.reason;
@@ -249,13 +246,6 @@ std::map<std::string, Outcome> RunPeerCoarse(const std::string& data_dir, const 
 
 bool Within(const Outcome& o, double deg, double m) { return o.ok && o.rot < deg && o.trans < m; }
 
-double Median(std::vector<double> v) {
-  if (v.empty()) return NAN;
-  std::sort(v.begin(), v.end());
-  const size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
 struct Summary {
   int pairs = 0, succ_b = 0, succ_a = 0, ok = 0, failed = 0, ok_wrong = 0;
   double med_rot = NAN, med_trans = NAN, med_time = NAN;
@@ -279,9 +269,9 @@ Summary Summarise(const std::vector<const Outcome*>& v) {
     }
     time.push_back(o->seconds);
   }
-  s.med_rot = Median(rot);
-  s.med_trans = Median(trans);
-  s.med_time = Median(time);
+  s.med_rot = bench::Median(rot);
+  s.med_trans = bench::Median(trans);
+  s.med_time = bench::Median(time);
   return s;
 }
 

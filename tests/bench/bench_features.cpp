@@ -39,6 +39,9 @@
 
 #include "core/features/matching.h"
 #include "core/features/surf.h"
+#include "tests/bench/bench_support.h"
+
+namespace bench = stationreg::bench;
 
 namespace {
 
@@ -146,14 +149,6 @@ Score Evaluate(const std::vector<std::pair<int, int>>& matches, const Features& 
   return s;
 }
 
-double Median(std::vector<double> v) {
-  v.erase(std::remove_if(v.begin(), v.end(), [](double x) { return std::isnan(x); }), v.end());
-  if (v.empty()) return NAN;
-  std::sort(v.begin(), v.end());
-  const size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
 // Median wall time, ms; *cpu (if given) gets the median process CPU time, which on a busy machine is
 // the steadier figure for one-thread runs.
 double MedianTime(int repeats, const std::function<void()>& f, double* cpu = nullptr) {
@@ -165,8 +160,8 @@ double MedianTime(int repeats, const std::function<void()>& f, double* cpu = nul
     c.push_back(1000.0 * static_cast<double>(std::clock() - cpu_start) / CLOCKS_PER_SEC);
     t.push_back(Ms(start));
   }
-  if (cpu) *cpu = Median(c);
-  return Median(t);
+  if (cpu) *cpu = bench::Median(c);
+  return bench::Median(t);
 }
 
 }  // namespace
@@ -301,7 +296,7 @@ int main(int argc, char** argv) {
         c.push_back(s.correct);
         p.push_back(s.precision());
       }
-      std::printf(" | %6.0f / %5.0f / %5.2f  ", Median(m), Median(c), Median(p));
+      std::printf(" | %6.0f / %5.0f / %5.2f  ", bench::Median(m), bench::Median(c), bench::Median(p));
     }
     std::printf("\n");
   }
@@ -312,7 +307,8 @@ int main(int argc, char** argv) {
       std::vector<double> c0, c1, p0, p1;
       for (const auto& s : scores[d][b]) c0.push_back(s.correct), p0.push_back(s.precision());
       for (const auto& s : scores[1][b]) c1.push_back(s.correct), p1.push_back(s.precision());
-      std::printf(" | correct %4.2fx prec %4.2fx", Median(c0) / Median(c1), Median(p0) / Median(p1));
+      std::printf(" | correct %4.2fx prec %4.2fx", bench::Median(c0) / bench::Median(c1),
+                  bench::Median(p0) / bench::Median(p1));
     }
     std::printf("\n");
   }
@@ -366,9 +362,9 @@ int main(int argc, char** argv) {
       sn.push_back(MedianTime(repeats, [&] { detectors[d].run(img, 0); }));
     }
     kp_small /= repeats * small.size();
-    t_small_1[d] = Median(s1);
-    c_small_1[d] = Median(c1);
-    t_small_n[d] = Median(sn);
+    t_small_1[d] = bench::Median(s1);
+    c_small_1[d] = bench::Median(c1);
+    t_small_n[d] = bench::Median(sn);
     hessian = hessian_big;
     cv::setNumThreads(1);
     t_big_1[d] = MedianTime(

@@ -47,24 +47,12 @@
 #include "core/geometry/point_grid.h"
 #include "core/io/project_io.h"
 #include "core/registration/geometry_coarse.h"
+#include "tests/bench/bench_support.h"
 
 namespace fs = std::filesystem;
 using namespace stationreg;
 
 namespace {
-
-double Now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
-
-double Cpu() {
-  rusage u;
-  getrusage(RUSAGE_SELF, &u);
-  return u.ru_utime.tv_sec + 1e-6 * u.ru_utime.tv_usec + u.ru_stime.tv_sec + 1e-6 * u.ru_stime.tv_usec;
-}
-
-double Median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v[v.size() / 2];
-}
 
 // A NumPy .npy file of float64 rows (format 1.0 or 2.0, little-endian, C order) as rows of `cols`.
 std::vector<double> ReadNpy(const std::string& path, size_t cols, size_t* rows) {
@@ -246,22 +234,22 @@ void RunPair(const BenchPair& p, int threads, int repeat, int max_neighbours) {
   GeometryFeatures ft, fs;
   Descriptors pt, ps;
   for (int r = 0; r < repeat; ++r) {
-    double w = Now(), c = Cpu();
+    double w = bench::WallNow(), c = bench::ProcessCpuSeconds();
     ft = ComputeGeometryFeatures(p.target, p.target_origin, voxel, o);
     fs = ComputeGeometryFeatures(p.source, p.source_origin, voxel, o);
-    ours_wall.push_back(Now() - w);
-    ours_cpu.push_back(Cpu() - c);
-    w = Now();
-    c = Cpu();
+    ours_wall.push_back(bench::WallNow() - w);
+    ours_cpu.push_back(bench::ProcessCpuSeconds() - c);
+    w = bench::WallNow();
+    c = bench::ProcessCpuSeconds();
     pt = PclFpfh(ft, radius, threads);
     ps = PclFpfh(fs, radius, threads);
-    pcl_wall.push_back(Now() - w);
-    pcl_cpu.push_back(Cpu() - c);
+    pcl_wall.push_back(bench::WallNow() - w);
+    pcl_cpu.push_back(bench::ProcessCpuSeconds() - c);
   }
   const double tolerance = 2.0 * voxel;
-  SideFigures ours{Median(ours_wall), Median(ours_cpu),
+  SideFigures ours{bench::Median(ours_wall), bench::Median(ours_cpu),
                    Quality(ft, ft.descriptors, fs, fs.descriptors, p.target_from_source, tolerance, threads, o)};
-  SideFigures pcl{Median(pcl_wall), Median(pcl_cpu),
+  SideFigures pcl{bench::Median(pcl_wall), bench::Median(pcl_cpu),
                   Quality(ft, pt, fs, ps, p.target_from_source, tolerance, threads, o)};
   std::printf("  %-34s %9s %9s %8s %8s %8s %9s %9s %9s\n", "", "wall s", "CPU s", "matches", "right", "share",
               "RANSAC in", "rot deg", "trans m");

@@ -27,26 +27,12 @@
 #include "core/io/cloud_io.h"
 #include "core/io/e57.h"
 #include "core/io/scan_files_import.h"
+#include "tests/bench/bench_support.h"
 
 namespace {
 
 namespace fs = std::filesystem;
 using namespace stationreg;
-
-double Seconds(std::chrono::steady_clock::time_point a) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - a).count();
-}
-
-double Median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v[v.size() / 2];
-}
-
-long PeakRssKiB() {
-  rusage u;
-  getrusage(RUSAGE_SELF, &u);
-  return u.ru_maxrss;
-}
 
 // A structured scan of a 20 x 15 x 4 m room from its middle: `rows` elevations by `columns` azimuths.
 Cloud RoomScan(int rows, int columns, unsigned seed, std::vector<int32_t>* row_index, std::vector<int32_t>* col_index) {
@@ -73,7 +59,7 @@ Cloud RoomScan(int rows, int columns, unsigned seed, std::vector<int32_t>* row_i
 double CopySeconds(const std::string& from, const std::string& to) {
   const auto t0 = std::chrono::steady_clock::now();
   fs::copy_file(from, to, fs::copy_options::overwrite_existing);
-  const double s = Seconds(t0);
+  const double s = bench::SecondsSince(t0);
   fs::remove(to);
   return s;
 }
@@ -83,7 +69,7 @@ double PeakMiB() {
   std::ifstream in("/proc/self/status");
   for (std::string line; std::getline(in, line);)
     if (line.rfind("VmHWM:", 0) == 0) return std::atof(line.c_str() + 6) / 1024.0;
-  return PeakRssKiB() / 1024.0;
+  return bench::PeakRssKiB() / 1024.0;
 }
 double CurrentMiB() {
   std::ifstream in("/proc/self/status");
@@ -136,12 +122,12 @@ int LargeScan(long points, const fs::path& dir) {
     scan.column_index = &ci;
     auto t0 = std::chrono::steady_clock::now();
     WriteE57(e57, {scan}, {});
-    const double s = Seconds(t0);
+    const double s = bench::SecondsSince(t0);
     row("E57 write", e57, s, PeakMiB(), base);
     ResetPeak();
     t0 = std::chrono::steady_clock::now();
     WritePly(ply, c);
-    row("PLY write (ours)", ply, Seconds(t0), PeakMiB(), base);
+    row("PLY write (ours)", ply, bench::SecondsSince(t0), PeakMiB(), base);
     return 0;
   });
   if (rc != 0) return rc;
@@ -157,7 +143,7 @@ int LargeScan(long points, const fs::path& dir) {
     ResetPeak();
     const auto t0 = std::chrono::steady_clock::now();
     const E57Scan s = ReadE57Scan(e57, 0);
-    const double sec = Seconds(t0), peak = PeakMiB();
+    const double sec = bench::SecondsSince(t0), peak = PeakMiB();
     if (s.cloud.size() != n) {
       std::fprintf(stderr, "E57 read %zu points, wrote %zu\n", s.cloud.size(), n);
       return 1;
@@ -177,7 +163,7 @@ int LargeScan(long points, const fs::path& dir) {
     ResetPeak();
     const auto t0 = std::chrono::steady_clock::now();
     const Cloud c = ReadPly(ply);
-    row("PLY read (ours)", ply, Seconds(t0), PeakMiB(), base);
+    row("PLY read (ours)", ply, bench::SecondsSince(t0), PeakMiB(), base);
     return c.size() == n ? 0 : 1;
   });
   InChild([&] {
@@ -250,7 +236,7 @@ int main(int argc, char** argv) {
     fs::remove_all(dir);
     return rc;
   }
-  const long rss_before = PeakRssKiB();
+  const long rss_before = bench::PeakRssKiB();
 
   std::printf("import of a 3-scan file, %d x %d = %ld points a scan, median of %d runs\n", rows, columns,
               long(rows) * columns, runs);
@@ -262,18 +248,18 @@ int main(int argc, char** argv) {
       const auto t0 = std::chrono::steady_clock::now();
       ImportReport rep;
       const Project p = ImportScanFiles({f}, (dir / "p.stationreg.json").string(), &rep);
-      t_imp.push_back(Seconds(t0));
+      t_imp.push_back(bench::SecondsSince(t0));
       if (p.stations.size() != 3) {
         std::fprintf(stderr, "%s: %zu stations imported, expected 3\n", f.c_str(), p.stations.size());
         return 1;
       }
     }
     const double mb = double(fs::file_size(f)) / 1e6;
-    const double imp = Median(t_imp), copy = Median(t_copy);
+    const double imp = bench::Median(t_imp), copy = bench::Median(t_copy);
     std::printf("%-6s %12.1f %12.3f %14.3f %11.1fx %10.1f\n", fs::path(f).extension().c_str() + 1, mb, imp, copy,
                 imp / std::max(copy, 1e-9), mb / imp);
   }
-  const long rss_after = PeakRssKiB();
+  const long rss_after = bench::PeakRssKiB();
   std::printf(
       "peak resident memory of the importing process: %.1f MB at its start, %.1f MB after the imports; "
       "one scan's point arrays (positions + intensity): %.1f MB\n",

@@ -30,24 +30,13 @@
 
 #include "core/io/cloud_io.h"
 #include "core/registration/planes.h"
+#include "tests/bench/bench_support.h"
 
 using namespace stationreg;
 
 namespace {
 
-double Now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
-
 // Process CPU time (user + system): on a shared machine it shows the work done, free of waiting.
-double Cpu() {
-  rusage u;
-  getrusage(RUSAGE_SELF, &u);
-  return u.ru_utime.tv_sec + 1e-6 * u.ru_utime.tv_usec + u.ru_stime.tv_sec + 1e-6 * u.ru_stime.tv_usec;
-}
-
-double Median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v[v.size() / 2];
-}
 
 // A scanner at the origin, 1.5 m above the ground: ground points thin out with distance as in a
 // real scan, building walls around, clutter (boxes, poles) and a few per cent of stray points.
@@ -127,10 +116,10 @@ int main(int argc, char** argv) {
   std::vector<double> ours, ours_cpu;
   std::vector<Plane> planes;
   for (int r = 0; r < repeat; ++r) {
-    const double t0 = Now(), c0 = Cpu();
+    const double t0 = bench::WallNow(), c0 = bench::ProcessCpuSeconds();
     planes = ExtractPlanes(cloud, Eigen::Vector3d::Zero(), opt);
-    ours.push_back(Now() - t0);
-    ours_cpu.push_back(Cpu() - c0);
+    ours.push_back(bench::WallNow() - t0);
+    ours_cpu.push_back(bench::ProcessCpuSeconds() - c0);
   }
   size_t inl = 0;
   for (const Plane& p : planes) inl += p.inliers.size();
@@ -149,16 +138,16 @@ int main(int argc, char** argv) {
   size_t pcl_planes = 0, pcl_inliers = 0, voxels = 0;
   const size_t want = std::max<size_t>(1, planes.size());
   for (int r = 0; r < repeat; ++r) {
-    double t0 = Now();
-    const double c0 = Cpu();
+    double t0 = bench::WallNow();
+    const double c0 = bench::ProcessCpuSeconds();
     pcl::PointCloud<pcl::PointXYZ>::Ptr vox(new pcl::PointCloud<pcl::PointXYZ>);
     pcl::VoxelGrid<pcl::PointXYZ> vg;
     vg.setInputCloud(full);
     vg.setLeafSize(opt.voxel_m, opt.voxel_m, opt.voxel_m);
     vg.filter(*vox);
-    pcl_voxel.push_back(Now() - t0);
+    pcl_voxel.push_back(bench::WallNow() - t0);
     voxels = vox->size();
-    t0 = Now();
+    t0 = bench::WallNow();
     pcl::SACSegmentation<pcl::PointXYZ> seg;
     seg.setOptimizeCoefficients(true);
     seg.setModelType(pcl::SACMODEL_PLANE);
@@ -184,13 +173,13 @@ int main(int argc, char** argv) {
       ex.filter(*next);
       rest = next;
     }
-    pcl_sac.push_back(Now() - t0);
-    pcl_cpu.push_back(Cpu() - c0);
+    pcl_sac.push_back(bench::WallNow() - t0);
+    pcl_cpu.push_back(bench::ProcessCpuSeconds() - c0);
   }
-  const double to = Median(ours), tv = Median(pcl_voxel), ts = Median(pcl_sac);
+  const double to = bench::Median(ours), tv = bench::Median(pcl_voxel), ts = bench::Median(pcl_sac);
   std::printf("PCL: %zu voxels, %zu planes (%zu voxel inliers), no patches / normals / full-cloud inliers\n", voxels,
               pcl_planes, pcl_inliers);
-  const double co = Median(ours_cpu), cp = Median(pcl_cpu);
+  const double co = bench::Median(ours_cpu), cp = bench::Median(pcl_cpu);
   std::printf("\n%-44s %10s %10s\n", "time (median of runs)", "wall s", "CPU s");
   std::printf("%-44s %10.3f %10.3f\n", "ours: ExtractPlanes, everything", to, co);
   std::printf("%-44s %10.3f\n", "PCL: VoxelGrid", tv);

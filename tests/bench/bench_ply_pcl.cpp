@@ -17,19 +17,11 @@
 #include <vector>
 
 #include "core/io/cloud_io.h"
+#include "tests/bench/bench_support.h"
 
-namespace {
+namespace bench = stationreg::bench;
 
-double Seconds(std::chrono::steady_clock::time_point a) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - a).count();
-}
-
-double Median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v[v.size() / 2];
-}
-
-}  // namespace
+namespace {}  // namespace
 
 int main(int argc, char** argv) {
   const size_t n = argc > 1 ? std::strtoull(argv[1], nullptr, 10) : 10000000;
@@ -56,7 +48,7 @@ int main(int argc, char** argv) {
   for (int r = 0; r < runs; ++r) {
     auto t0 = std::chrono::steady_clock::now();
     stationreg::Cloud c = stationreg::ReadPly(path);
-    ours.push_back(Seconds(t0));
+    ours.push_back(bench::SecondsSince(t0));
     ours_n = c.size();
   }
   for (int r = 0; r < runs; ++r) {
@@ -67,11 +59,11 @@ int main(int argc, char** argv) {
       std::remove(path.c_str());
       return 1;
     }
-    pcl_times.push_back(Seconds(t0));
+    pcl_times.push_back(bench::SecondsSince(t0));
     pcl_n = pc.size();
   }
   std::remove(path.c_str());
-  const double a = Median(ours), b = Median(pcl_times);
+  const double a = bench::Median(ours), b = bench::Median(pcl_times);
   std::printf("stationreg ReadPly:   %.3f s (median of %d, %zu points)\n", a, runs, ours_n);
   std::printf("pcl::io::loadPLYFile: %.3f s (median of %d, %zu points)\n", b, runs, pcl_n);
   std::printf("ratio: %.1fx faster\n", b / a);

@@ -19,23 +19,11 @@
 #include <opencv2/core.hpp>
 
 #include "core/station/texture.h"
+#include "tests/bench/bench_support.h"
+
+namespace bench = stationreg::bench;
 
 namespace {
-
-double Seconds(std::chrono::steady_clock::time_point a) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - a).count();
-}
-
-double CpuSeconds() {
-  rusage u;
-  getrusage(RUSAGE_SELF, &u);
-  return u.ru_utime.tv_sec + u.ru_stime.tv_sec + 1e-6 * (u.ru_utime.tv_usec + u.ru_stime.tv_usec);
-}
-
-double Median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v[v.size() / 2];
-}
 
 size_t NaiveColour(const stationreg::Project& p, stationreg::Station& s) {
   size_t coloured = 0;
@@ -111,30 +99,30 @@ int main(int argc, char** argv) {
   size_t coloured = 0, naive_coloured = 0;
   for (int r = 0; r < runs; ++r) {
     Station s = base;
-    const double c0 = CpuSeconds();
+    const double c0 = bench::ProcessCpuSeconds();
     auto t0 = std::chrono::steady_clock::now();
     const TextureMaps maps = ColourStation(project, s, opt);
-    ours.push_back(Seconds(t0));
-    ours_cpu.push_back(CpuSeconds() - c0);
+    ours.push_back(bench::SecondsSince(t0));
+    ours_cpu.push_back(bench::ProcessCpuSeconds() - c0);
     coloured = maps.coloured_points;
   }
   for (int r = 0; r < std::min(runs, 3); ++r) {
     Station s = base;
     s.cloud.colors.assign(s.cloud.size(), Rgb{128, 128, 128});
-    const double c0 = CpuSeconds();
+    const double c0 = bench::ProcessCpuSeconds();
     auto t0 = std::chrono::steady_clock::now();
     naive_coloured = NaiveColour(project, s);
-    naive.push_back(Seconds(t0));
-    naive_cpu.push_back(CpuSeconds() - c0);
+    naive.push_back(bench::SecondsSince(t0));
+    naive_cpu.push_back(bench::ProcessCpuSeconds() - c0);
   }
-  const double a = Median(ours), b = Median(naive);
+  const double a = bench::Median(ours), b = bench::Median(naive);
   std::printf("%zu points, 4 images %dx%d, threads %d (0 = all cores)\n", n, cam.width, cam.height, opt.threads);
   std::printf(
       "stationreg ColourStation (z-buffer, maps): %.3f s wall, %.3f s CPU over all threads, %zu points coloured\n", a,
-      Median(ours_cpu), coloured);
+      bench::Median(ours_cpu), coloured);
   std::printf(
       "naive one-pass projection (no visibility, no maps, one thread): %.3f s wall, %.3f s CPU, %zu points coloured\n",
-      b, Median(naive_cpu), naive_coloured);
-  std::printf("ratio naive / ours: %.2f wall, %.2f CPU\n", b / a, Median(naive_cpu) / Median(ours_cpu));
+      b, bench::Median(naive_cpu), naive_coloured);
+  std::printf("ratio naive / ours: %.2f wall, %.2f CPU\n", b / a, bench::Median(naive_cpu) / bench::Median(ours_cpu));
   return 0;
 }
