@@ -22,6 +22,7 @@
 #include "tests/ui/gui_support.h"
 
 namespace fs = std::filesystem;
+using stationreg::test::LargestUpPlane;
 using stationreg::test::RunStationreg;
 using stationreg::test::ScratchDir;
 using stationreg::test::SmallSimulatedSite;
@@ -114,24 +115,11 @@ bool OpenGroundPoint(const stationreg::Cloud& cloud, const stationreg::Plane& pl
   std::sort(near.begin(), near.end());
   for (size_t k = 0; k < near.size() && k < 200; ++k) {
     const Eigen::Vector3d p = cloud.positions[near[k].second].cast<double>();
-    bool covered = false;
-    for (const auto& q : cloud.positions)
-      if ((q.head<2>().cast<double>() - p.head<2>()).norm() < 0.3 && q.z() > p.z() + 0.05) {
-        covered = true;
-        break;
-      }
-    if (covered) continue;
+    if (!stationreg::test::OpenToTheSky(cloud, p)) continue;
     *out = p;
     return true;
   }
   return false;
-}
-
-const stationreg::Plane* LargestUpPlane(const std::vector<stationreg::Plane>& planes) {
-  const stationreg::Plane* best = nullptr;
-  for (const auto& p : planes)
-    if (p.normal.z() > 0.95 && (!best || p.inliers.size() > best->inliers.size())) best = &p;
-  return best;
 }
 
 }  // namespace
@@ -250,10 +238,8 @@ TEST(GuiChanges, AlignmentByHandFromPointsPickedInTheViewEqualsStationregAlign) 
   const std::string project = SmallSimulatedSite();
   // Corresponding ground points of the two stations, from the simulation's ground truth: open to the sky
   // (the top view shows them), about 4 m from the first scanner in four directions.
-  stationreg::Session session(stationreg::LoadProject(project));
-  const stationreg::PipelineOptions options;
-  session.PrepareStationFor(0, options, false, true);
-  session.PrepareStationFor(1, options, false, true);
+  const auto prepared = stationreg::test::PreparedPairSession(project);
+  stationreg::Session& session = *prepared;
   const auto& s1 = session.project().stations[0];
   const auto& s2 = session.project().stations[1];
   ASSERT_TRUE(s1.ground_truth_world_from_station && s2.ground_truth_world_from_station);

@@ -27,6 +27,7 @@
 #include "tests/ui/gui_support.h"
 
 namespace fs = std::filesystem;
+using stationreg::test::LargestUpPlane;
 using stationreg::test::RunStationreg;
 using stationreg::test::ScratchDir;
 using stationreg::test::SmallSimulatedSite;
@@ -214,13 +215,7 @@ bool OpenPointOnPlane(const stationreg::Cloud& cloud, const stationreg::Plane& p
     const Eigen::Vector3d p = cloud.positions[i].cast<double>();
     const double d = std::abs((p - origin).head<2>().norm() - distance);
     if (d >= best) continue;
-    bool covered = false;
-    for (const auto& q : cloud.positions)
-      if ((q.head<2>().cast<double>() - p.head<2>()).norm() < 0.3 && q.z() > p.z() + 0.05) {
-        covered = true;
-        break;
-      }
-    if (covered) continue;
+    if (!stationreg::test::OpenToTheSky(cloud, p)) continue;
     best = d;
     *out = p;
     if (d < 0.2) break;
@@ -255,14 +250,6 @@ bool SeedOffThePlanes(const stationreg::Cloud& cloud, const std::vector<stationr
   return false;
 }
 
-// The largest plane facing up (the ground the scanner stands on), or null.
-const stationreg::Plane* LargestUpPlane(const std::vector<stationreg::Plane>& planes) {
-  const stationreg::Plane* best = nullptr;
-  for (const auto& p : planes)
-    if (p.normal.z() > 0.95 && (!best || p.inliers.size() > best->inliers.size())) best = &p;
-  return best;
-}
-
 std::string Xyz(const Eigen::Vector3d& p) {
   std::ostringstream os;
   os.precision(9);
@@ -277,10 +264,9 @@ TEST(GuiScript, PicksPlanesInTheViewPairsThemByHandAndGrowsAPlaneFromAPoint) {
   using stationreg::Plane;
   const std::string project = SmallSimulatedSite();
   // What the window will compute for the two stations (the same Session code, default options).
-  stationreg::Session session(stationreg::LoadProject(project));
+  const auto prepared = stationreg::test::PreparedPairSession(project);
+  stationreg::Session& session = *prepared;
   const stationreg::PipelineOptions options;
-  session.PrepareStationFor(0, options, false, true);
-  session.PrepareStationFor(1, options, false, true);
   const auto& s1 = session.project().stations[0];
   const auto& s2 = session.project().stations[1];
   const auto& d1 = session.Data(0);
