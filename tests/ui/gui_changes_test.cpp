@@ -1,55 +1,33 @@
 // The window's side of a changing site and of a refused pair, end to end under an X display: the site's
 // changes drawn as their own layer, listed and framed; the pair's explanation as `register --explain` prints
-// it; the alignment by hand from point pairs picked in the 3D view, giving what `stationreg align` gives
-// with the same points.
+// it; the alignment by hand from point pairs picked in the 3D view, or from the source placed by hand in the top
+// view, giving what `stationreg align` gives with the same points or transform.
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <optional>
 #include <sstream>
 
 #include "core/io/project_io.h"
 #include "core/pipeline/pipeline.h"
 #include "core/registration/planes.h"
 #include "tests/test_support.h"
+#include "tests/ui/gui_support.h"
 
 namespace fs = std::filesystem;
 using stationreg::test::RunStationreg;
 using stationreg::test::ScratchDir;
+using stationreg::test::SmallSimulatedSite;
+using stationreg::test::WriteScript;
 
 namespace {
-
-#define REQUIRE_DISPLAY()                                  \
-  if (!std::getenv("DISPLAY") || !*std::getenv("DISPLAY")) \
-  GTEST_SKIP() << "no X display (DISPLAY unset): run the ui tests under xvfb-run -a ctest"
-
-// A small simulated site (its stations see a vehicle and a container moved, people, materials added), made
-// once per test process.
-const std::string& ChangingSite() {
-  static std::string project;
-  if (project.empty()) {
-    const std::string dir = ScratchDir("gui_changes_site");
-    std::string out;
-    const int rc = RunStationreg("simulate --out " + dir +
-                                     " --stations 2 --seed 3 --points-per-station 150000 "
-                                     "--photos 3 --width 640 --height 480 --quiet",
-                                 &out);
-    if (rc != 0) ADD_FAILURE() << "simulate failed: " << out;
-    project = dir + "/site.stationreg.json";
-  }
-  return project;
-}
-
-std::string WriteScript(const std::string& name, const std::string& text) {
-  const std::string path = ScratchDir("gui_changes_scripts") + "/" + name;
-  std::ofstream(path) << text;
-  return path;
-}
 
 std::vector<std::string> Lines(const std::string& text, const std::string& prefix) {
   std::vector<std::string> out;
@@ -57,6 +35,31 @@ std::vector<std::string> Lines(const std::string& text, const std::string& prefi
   for (std::string l; std::getline(in, l);)
     if (l.rfind(prefix, 0) == 0) out.push_back(l);
   return out;
+}
+
+// `stationreg align` on the pair with `how` (`--points FILE` or `--transform "16 numbers"`) beside the window's
+// result of the same alignment (dir/gui.json): both ok, both from the operator's coarse estimate, the same
+// transform to 1e-9. Returns the command line's pair.
+nlohmann::json ExpectWindowEqualsAlign(const std::string& project, const std::string& target, const std::string& source,
+                                       const std::string& how, const std::string& dir) {
+  std::string cli;
+  EXPECT_EQ(
+      RunStationreg(
+          "align " + project + " " + target + " " + source + " " + how + " --json " + dir + "/cli.json --quiet", &cli),
+      0)
+      << cli;
+  std::ifstream gf(dir + "/gui.json"), cf(dir + "/cli.json");
+  const nlohmann::json gui = nlohmann::json::parse(gf), cli_json = nlohmann::json::parse(cf);
+  const nlohmann::json& gp = gui.at("pairs")[0];
+  const nlohmann::json& cp = cli_json.at("pairs")[0];
+  EXPECT_EQ(gp.at("status"), "ok");
+  EXPECT_EQ(cp.at("status"), "ok");
+  EXPECT_EQ(gp.at("coarse_method"), "manual");
+  EXPECT_EQ(cp.at("coarse_method"), "manual");
+  for (int k = 0; k < 16; ++k)
+    EXPECT_NEAR(gp.at("target_from_source")[k].get<double>(), cp.at("target_from_source")[k].get<double>(), 1e-9)
+        << "element " << k;
+  return cp;
 }
 
 // The value of `key=` in a `key=value key=value` line.
@@ -135,7 +138,7 @@ const stationreg::Plane* LargestUpPlane(const std::vector<stationreg::Plane>& pl
 
 TEST(GuiChanges, TheSitesChangesAreALayerListedFramedAndReportedAsRegisterFindsThem) {
   REQUIRE_DISPLAY();
-  const std::string project = ChangingSite();
+  const std::string project = SmallSimulatedSite();
   const std::string dir = ScratchDir("gui_changes_layer");
   // What the command line finds for the pair.
   std::string cli;
@@ -244,7 +247,7 @@ TEST(GuiChanges, TheSitesChangesAreALayerListedFramedAndReportedAsRegisterFindsT
 
 TEST(GuiChanges, AlignmentByHandFromPointsPickedInTheViewEqualsStationregAlign) {
   REQUIRE_DISPLAY();
-  const std::string project = ChangingSite();
+  const std::string project = SmallSimulatedSite();
   // Corresponding ground points of the two stations, from the simulation's ground truth: open to the sky
   // (the top view shows them), about 4 m from the first scanner in four directions.
   stationreg::Session session(stationreg::LoadProject(project));
@@ -305,26 +308,9 @@ TEST(GuiChanges, AlignmentByHandFromPointsPickedInTheViewEqualsStationregAlign) 
   ASSERT_EQ(rows.size(), size_t(pairs)) << out;
 
   // The command line from the window's points: the same result.
-  std::string cli;
-  ASSERT_EQ(RunStationreg("align " + project + " " + s1.id + " " + s2.id + " --points " + points + " --json " + dir +
-                              "/cli.json --quiet",
-                          &cli),
-            0)
-      << cli;
-  std::ifstream gf(dir + "/gui.json"), cf(dir + "/cli.json");
-  const nlohmann::json gui = nlohmann::json::parse(gf), cli_json = nlohmann::json::parse(cf);
-  const nlohmann::json& gp = gui.at("pairs")[0];
-  const nlohmann::json& cp = cli_json.at("pairs")[0];
-  EXPECT_EQ(gp.at("status"), "ok");
-  EXPECT_EQ(cp.at("status"), "ok");
-  EXPECT_EQ(gp.at("coarse_method"), "manual");
-  EXPECT_EQ(cp.at("coarse_method"), "manual");
+  const nlohmann::json cp = ExpectWindowEqualsAlign(project, s1.id, s2.id, "--points " + points, dir);
   stationreg::Mat4 T;
-  for (int k = 0; k < 16; ++k) {
-    const double a = gp.at("target_from_source")[k], b = cp.at("target_from_source")[k];
-    EXPECT_NEAR(a, b, 1e-9) << "element " << k;
-    T(k / 4, k % 4) = b;
-  }
+  for (int k = 0; k < 16; ++k) T(k / 4, k % 4) = cp.at("target_from_source")[k].get<double>();
   // The residuals the window shows are those of the result, pair by pair (the saved points in full precision).
   std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> saved;
   std::ifstream pf(points);
@@ -361,6 +347,155 @@ TEST(GuiChanges, AlignmentByHandWithTwoPairsSaysItNeedsThree) {
                                          "align-by-hand\n"
                                          "quit\n");
   std::string out;
-  EXPECT_EQ(RunStationreg("gui " + ChangingSite() + " --width 1024 --height 700 --script " + script, &out), 2) << out;
+  EXPECT_EQ(RunStationreg("gui " + SmallSimulatedSite() + " --width 1024 --height 700 --script " + script, &out), 2)
+      << out;
   EXPECT_NE(out.find("at least three point pairs (2 picked"), std::string::npos) << out;
+}
+
+namespace {
+
+// The 16 numbers after `key` in the run's output (commas or spaces between them).
+std::optional<stationreg::Mat4> MatrixAfter(const std::string& out, const std::string& key) {
+  const size_t at = out.rfind(key);
+  if (at == std::string::npos) return std::nullopt;
+  std::string rest = out.substr(at + key.size(), out.find('\n', at) - at - key.size());
+  for (char& c : rest)
+    if (c == ',') c = ' ';
+  std::istringstream in(rest);
+  stationreg::Mat4 m;
+  for (int k = 0; k < 16; ++k)
+    if (!(in >> m(k / 4, k % 4))) return std::nullopt;
+  return m;
+}
+
+}  // namespace
+
+// The other way out for a refused pair (Cyclone's visual alignment): the source dragged and turned in the top
+// view, placed by numbers near its true place, then the fine stage from there. The result equals `stationreg
+// align --transform` with the transform the window logs, and the site's true pose.
+TEST(GuiChanges, TheSourcePlacedByHandInTheTopViewAlignsAsStationregAlignTransform) {
+  REQUIRE_DISPLAY();
+  using stationreg::Mat4;
+  using stationreg::Vec3;
+  const std::string project = SmallSimulatedSite();
+  const stationreg::Project p = stationreg::LoadProject(project);
+  ASSERT_GE(p.stations.size(), 2u);
+  const auto& s1 = p.stations[0];
+  const auto& s2 = p.stations[1];
+  ASSERT_TRUE(s1.ground_truth_world_from_station && s2.ground_truth_world_from_station);
+  const Mat4 truth =
+      stationreg::InverseRigid(*s1.ground_truth_world_from_station) * *s2.ground_truth_world_from_station;
+  const Mat4 w1 = s1.world_from_station.value_or(Mat4::Identity());
+  const Mat4 w2 = s2.world_from_station.value_or(Mat4::Identity());
+  // Where the source belongs in the window's world: mostly a turn about the vertical (the simulated scanners stand
+  // within a few degrees of level, which the top view cannot show and the fine stage takes back) and a shift.
+  const Mat4 want = w1 * truth;
+  const Eigen::Matrix3d turn = want.topLeftCorner<3, 3>() * w2.topLeftCorner<3, 3>().transpose();
+  ASSERT_GT(turn(2, 2), std::cos(5 * M_PI / 180)) << "the stations' tilts differ by more than a top view can leave";
+  const double yaw = std::atan2(turn(1, 0), turn(0, 0)) * 180 / M_PI;
+  const Vec3 shift = want.topRightCorner<3, 1>() - w2.topRightCorner<3, 1>();
+  // The operator's placement: 2 deg and 15 cm off.
+  const double placed_yaw = yaw + 2.0;
+  const Vec3 placed = shift + Vec3(0.12, -0.09, 0.0);
+  std::ostringstream move;
+  move.precision(12);
+  move << "move-source " << placed.x() << " " << placed.y() << " " << placed.z() << " " << placed_yaw << "\n";
+
+  const std::string dir = ScratchDir("gui_moved");
+  const std::string script = WriteScript("moved.txt", "select-pair " + s1.id + " " + s2.id +
+                                                          "\ncamera top\nclick-mode move-source\n"
+                                                          "drag-source 640 400 760 340\nprint-moved\n"
+                                                          "drag-source 1100 150 1100 650 turn\nprint-moved\n"
+                                                          "reset-moved\nprint-moved\n" +
+                                                          move.str() + "align-moved\nwait\nexpect-link " + s1.id + " " +
+                                                          s2.id + " ok\nexport " + dir + "/gui.json\nquit\n");
+  std::string out;
+  ASSERT_EQ(RunStationreg("gui " + project + " --width 1280 --height 800 --script " + script, &out), 0) << out;
+
+  // The drags: a move over the ground keeps the heading and the height; a turn keeps the set-up point.
+  std::vector<Mat4> drawn;
+  std::istringstream lines(out);
+  for (std::string l; std::getline(lines, l);)
+    if (l.rfind("moved-source", 0) == 0) {
+      if (l == "moved-source none") drawn.push_back(Mat4::Zero());
+      else drawn.push_back(*MatrixAfter(l, "target_from_source="));
+    }
+  ASSERT_EQ(drawn.size(), 3u) << out;
+  const Mat4 t0 = stationreg::InverseRigid(w1) * w2, dragged = drawn[0], turned = drawn[1];
+  EXPECT_LT((dragged.topLeftCorner<3, 3>() - t0.topLeftCorner<3, 3>()).cwiseAbs().maxCoeff(), 1e-9);
+  const Vec3 moved_by = w1.topLeftCorner<3, 3>() * (dragged.topRightCorner<3, 1>() - t0.topRightCorner<3, 1>());
+  EXPECT_GT(moved_by.head<2>().norm(), 0.1) << "the drag moved the source over the ground";
+  EXPECT_NEAR(moved_by.z(), 0.0, 1e-9);
+  EXPECT_LT((turned.topRightCorner<3, 1>() - dragged.topRightCorner<3, 1>()).norm(), 1e-9);
+  const Eigen::Matrix3d swept = turned.topLeftCorner<3, 3>() * dragged.topLeftCorner<3, 3>().transpose();
+  EXPECT_GT(std::abs(std::atan2(swept(1, 0), swept(0, 0))), 0.1) << "the shift drag turned the source";
+  EXPECT_TRUE(drawn[2].isZero()) << "reset-moved draws it at its pose again";
+
+  // The command line from the transform the window logged: the same result, at the site's true pose.
+  const std::optional<Mat4> logged = MatrixAfter(out, "placed by hand: target_from_source ");
+  ASSERT_TRUE(logged) << out;
+  std::ostringstream numbers;
+  numbers.precision(17);
+  for (int k = 0; k < 16; ++k) numbers << (k ? " " : "") << (*logged)(k / 4, k % 4);
+  const nlohmann::json cp =
+      ExpectWindowEqualsAlign(project, s1.id, s2.id, "--transform \"" + numbers.str() + "\"", dir);
+  ASSERT_TRUE(cp.contains("evaluation")) << cp.dump();
+  EXPECT_LT(cp.at("evaluation").at("rotation_error_deg").get<double>(), 0.05);
+  EXPECT_LT(cp.at("evaluation").at("translation_error_m").get<double>(), 0.01);
+}
+
+std::string Xy(const Eigen::Vector2d& p) { return std::to_string(p.x()) + " " + std::to_string(p.y()); }
+
+// Picking on the photos, linked both ways: a click on a photo takes the point that photo sees at the pixel (the
+// colour mapping's map), and a point picked in 3D shows at its pixel on the photos that see it.
+TEST(GuiChanges, PointsPickedOnThePhotosAndIn3DShowOnBoth) {
+  REQUIRE_DISPLAY();
+  const std::string project = SmallSimulatedSite();
+  stationreg::Session session(stationreg::LoadProject(project));
+  const stationreg::PipelineOptions options;
+  session.PrepareStationFor(0, options, false, false);
+  session.PrepareStationFor(1, options, false, false);
+  const auto& s1 = session.project().stations[0];
+  const auto& s2 = session.project().stations[1];
+  ASSERT_FALSE(session.Data(0).maps.image_maps.empty());
+  // A point of the target that its photo 0 sees near pixel (200, 300), picked in 3D by its coordinates.
+  const int32_t seen = session.Data(0).maps.image_maps[0].PointAt(200, 300, 3);
+  ASSERT_GE(seen, 0);
+  const Eigen::Vector3d p = s1.cloud.positions[size_t(seen)].cast<double>();
+  // Pixels the photos see something at, for the clicks: the first from the image's centre downwards.
+  auto seen_pixel = [&](int station) {
+    const auto& map = session.Data(station).maps.image_maps.at(0);
+    for (int v = map.height() / 2; v < map.height(); v += 10)
+      if (map.PointAt(map.width() / 2, v, 1) >= 0) return Eigen::Vector2d(map.width() / 2, v);
+    return Eigen::Vector2d(-1, -1);
+  };
+  const Eigen::Vector2d ct = seen_pixel(0), cs = seen_pixel(1);
+  ASSERT_TRUE(ct.x() >= 0 && cs.x() >= 0);
+  const std::string script = WriteScript("photo_pick.txt", "select-pair " + s1.id + " " + s2.id +
+                                                               "\nclick-mode pick-points\n"
+                                                               "photo-point target 0 " +
+                                                               Xy(ct) + "\nphoto-point source 0 " + Xy(cs) +
+                                                               "\nprint-hand-pairs\n"
+                                                               "hand-point target " +
+                                                               Xyz(p) + "\nprint-photo-marks\nquit\n");
+  std::string out;
+  ASSERT_EQ(RunStationreg("gui " + project + " --width 1280 --height 800 --script " + script, &out), 0) << out;
+  ASSERT_EQ(Lines(out, "hand-pair ").size(), 1u) << out;
+  std::map<std::string, Eigen::Vector2d> marks;  // photo 0's pixel of each point
+  for (const std::string& l : Lines(out, "photo-mark ")) {
+    std::istringstream in(l);
+    std::string word, name;
+    in >> word >> name;
+    if (Field(l, "photo") != "0") continue;
+    marks[name] = Eigen::Vector2d(std::stod(Field(l, "u")), std::stod(Field(l, "v")));
+  }
+  // The photos' picks show where they were clicked (within the map's lookup radius), the 3D pick at its pixel.
+  ASSERT_TRUE(marks.count("T1") && marks.count("S1") && marks.count("T?")) << out;
+  EXPECT_LT((marks["T1"] - ct).norm(), options.texture.lookup_radius_px + 1) << out;
+  EXPECT_LT((marks["S1"] - cs).norm(), options.texture.lookup_radius_px + 1) << out;
+  EXPECT_LT((marks["T?"] - Eigen::Vector2d(200, 300)).norm(), options.texture.lookup_radius_px + 1) << out;
+  // A pixel that sees nothing of the station picks nothing and says so.
+  const std::string sky = WriteScript("photo_sky.txt", "select-pair " + s1.id + " " + s2.id +
+                                                           "\nphoto-point target 0 320 1\nexpect-hand-pairs 0\nquit\n");
+  EXPECT_EQ(RunStationreg("gui " + project + " --width 1280 --height 800 --script " + sky, &out), 0) << out;
 }
