@@ -12,6 +12,8 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <filesystem>
+#include <functional>
 #include <string>
 #include <string_view>
 #include <thread>
@@ -21,6 +23,7 @@
 #include "core/common/error.h"
 #include "core/common/text.h"
 #include "core/io/cloud_io.h"
+#include "core/io/cloud_stream.h"
 #include "core/io/scan_files.h"
 
 namespace stationreg {
@@ -970,6 +973,86 @@ void WritePly(const std::string& path, const Cloud& cloud, PlyFormat format) {
     }
     out.Flush();
   });
+}
+
+void ForEachCloudChunk(const std::string& path, size_t chunk_points, const std::function<void(const Cloud&)>& sink) {
+  chunk_points = std::max<size_t>(chunk_points, 1);
+  auto whole = [&](const Cloud& c) {
+    Cloud part;
+    part.shift = c.shift;
+    for (size_t b = 0; b < c.size(); b += chunk_points) {
+      const size_t e = std::min(c.size(), b + chunk_points);
+      part.positions.assign(c.positions.begin() + b, c.positions.begin() + e);
+      if (c.HasColors()) part.colors.assign(c.colors.begin() + b, c.colors.begin() + e);
+      if (c.HasIntensity()) part.intensity.assign(c.intensity.begin() + b, c.intensity.begin() + e);
+      if (c.HasNormals()) part.normals.assign(c.normals.begin() + b, c.normals.begin() + e);
+      sink(part);
+    }
+  };
+  if (Lower(std::filesystem::path(path).extension().string()) != ".ply") {
+    whole(ReadCloudFile(path));
+    return;
+  }
+  FileBytes file(path);
+  if (file.size() == 0) throw InputError(path + ": file is empty");
+  const Header h = ParseHeader(path, file.data(), file.available());
+  int vertex_el = -1;
+  for (size_t i = 0; i < h.elements.size(); ++i) {
+    if (h.elements[i].name == "vertex") {
+      vertex_el = static_cast<int>(i);
+      break;
+    }
+  }
+  if (vertex_el < 0) throw InputError(path + ": PLY file has no 'vertex' element");
+  const Fields f = FindFields(h.elements[vertex_el]);
+  if (f.x < 0 || f.y < 0 || f.z < 0) throw InputError(path + ": PLY vertices have no x, y and z properties");
+  bool fixed = h.encoding != Encoding::kAscii && h.elements[vertex_el].fixed;
+  size_t offset = h.data_offset;
+  for (int i = 0; i < vertex_el && fixed; ++i) {
+    fixed = h.elements[i].fixed;
+    offset += h.elements[i].count * size_t(h.elements[i].stride);
+  }
+  if (!fixed || offset > file.size()) {
+    whole(ReadPly(path));
+    return;
+  }
+  CheckBinaryClaims(path, h.elements, vertex_el, h.data_offset, file.size() - h.data_offset);
+  const Element& v = h.elements[vertex_el];
+  const size_t stride = std::max(1, v.stride);
+  const size_t avail = (file.size() - offset) / stride;
+  if (v.count > avail) ThrowTruncated(path, v, avail, offset + avail * stride, file.size());
+  if (v.count == 0) return;
+  const bool swap = (h.encoding == Encoding::kBig) == HostIsLittle();
+  Cloud chunk;
+  {
+    std::vector<uint8_t> first(stride);
+    if (::pread(file.fd(), first.data(), first.size(), static_cast<off_t>(offset)) !=
+        static_cast<ssize_t>(first.size())) {
+      throw InputError(path + ": read error at byte offset " + std::to_string(offset));
+    }
+    chunk.shift = FirstVertexShift(v, f, first.data(), swap);
+  }
+  const Eigen::Vector3d shift = chunk.shift;
+  std::vector<uint8_t> buf;
+  for (size_t i = 0; i < v.count; i += chunk_points) {
+    const size_t n = std::min(chunk_points, v.count - i);
+    buf.resize(n * stride);
+    size_t got = 0;
+    while (got < buf.size()) {
+      const ssize_t r =
+          ::pread(file.fd(), buf.data() + got, buf.size() - got, static_cast<off_t>(offset + i * stride + got));
+      if (r <= 0) throw InputError(path + ": read error at byte offset " + std::to_string(offset + i * stride + got));
+      got += size_t(r);
+    }
+    chunk.shift = shift;
+    chunk.positions.resize(n);
+    if (f.color()) chunk.colors.resize(n);
+    if (f.intensity >= 0) chunk.intensity.resize(n);
+    if (f.normal()) chunk.normals.resize(n);
+    const RecordDecoder dec(v, f, swap, &chunk);
+    if (!dec.Decode(buf.data(), 0, n)) chunk.RemoveNonFinite();
+    sink(chunk);
+  }
 }
 
 }  // namespace stationreg
