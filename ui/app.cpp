@@ -110,7 +110,8 @@ class App : public SceneSink, public ScriptHost {
     }
     panels_.moving_source = false;
   }
-  void ShowMatchesTab() override { panels_.select_matches_tab = true; }
+  void ShowMatchesTab() override { controller_.show_matches_tab = true; }
+  void ShowTab(DetailsTab tab) override { panels_.select_tab = tab; }
   void Quit() override {
     quit_ = true;
     controller_.CancelAndJoin();

@@ -539,6 +539,14 @@ std::vector<CommandSpec> MakeCommands() {
                  h.ShowMatchesTab();
                  return true;
                }});
+  std::string tab_names;
+  for (const std::string& n : EnumNames<DetailsTab>()) tab_names += (tab_names.empty() ? "" : "|") + n;
+  t.push_back({"tab", tab_names, 1, 1, "bring a tab of the panel under the view to the front", false,
+               [](const ScriptCommand& c) { EnumFromString<DetailsTab>(c.args[0], "tab"); },
+               [](ScriptHost& h, const ScriptCommand& c) {
+                 h.ShowTab(EnumFromString<DetailsTab>(c.args[0], "tab"));
+                 return true;
+               }});
   t.push_back({"inliers-only", "on|off", 1, 1, "show only the inlier matches", false,
                [](const ScriptCommand& c) { ParseOnOff(c, 0); },
                [](ScriptHost& h, const ScriptCommand& c) {

@@ -29,7 +29,9 @@ class ScriptHost {
   virtual void ClickView(double x, double y) = 0;  // a left click in the 3D view
   // A left drag in the 3D view from (x0, y0) to (x1, y1) in `steps` moves, shift held when `turn`.
   virtual void DragView(double x0, double y0, double x1, double y1, bool turn, int steps) = 0;
+  // Brings the photo matches (or the link graph when it is shown, else the log) to the front.
   virtual void ShowMatchesTab() = 0;
+  virtual void ShowTab(DetailsTab tab) = 0;  // brings that tab of the panel under the view to the front
   virtual void Quit() = 0;
   // An expectation of the command on script line `line` did not hold: the run ends with exit code 3.
   virtual void Expectation(int line, const std::string& message) = 0;

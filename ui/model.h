@@ -12,6 +12,7 @@
 #include <string>
 #include <vector>
 
+#include "core/common/enum_names.h"
 #include "core/geometry/transform.h"
 #include "core/pipeline/pipeline.h"
 
@@ -30,6 +31,12 @@ enum class ClickMode { kNavigate, kSelectPlane, kSeedPlane, kPickPoints, kMoveSo
 // Mouse buttons in the 3D view. kCloudCompare: left rotates, right and middle pan, wheel zooms,
 // double-click sets the pivot. kVtk: left rotates, shift+left and middle pan, right zooms.
 enum class MouseStyle { kCloudCompare, kVtk };
+// The tabs of the panel under the 3D view, in their order there.
+enum class DetailsTab { kMatches, kPlanePairs, kLinkGraph, kLog, kChanges, kExplain, kAlignByHand };
+STATIONREG_ENUM_NAMES(DetailsTab, {DetailsTab::kMatches, "matches"}, {DetailsTab::kPlanePairs, "plane-pairs"},
+                      {DetailsTab::kLinkGraph, "link-graph"}, {DetailsTab::kLog, "log"},
+                      {DetailsTab::kChanges, "changes"}, {DetailsTab::kExplain, "explain"},
+                      {DetailsTab::kAlignByHand, "align-by-hand"});
 
 ColourMode ParseColourMode(const std::string& s);  // photo|station|intensity|plane; throws InputError
 const char* ColourModeName(ColourMode m);

@@ -397,6 +397,8 @@ class NoWindowHost : public ScriptHost {
   void ClickView(double, double) override {}
   void DragView(double, double, double, double, bool, int) override {}
   void ShowMatchesTab() override {}
+  void ShowTab(DetailsTab tab) override { tabs.push_back(tab); }
+  std::vector<DetailsTab> tabs;
   void Quit() override {}
   void Expectation(int, const std::string& m) override { failed.push_back(m); }
 };
@@ -406,6 +408,19 @@ void RunScript(ScriptHost& h, const std::string& text) {
 }
 
 }  // namespace
+
+TEST(UiCommands, TabBringsEachTabOfThePanelUnderTheViewByItsName) {
+  NoWindowHost h;
+  RunScript(h, "tab align-by-hand\ntab explain\ntab link-graph\n");
+  EXPECT_EQ(h.tabs, (std::vector<DetailsTab>{DetailsTab::kAlignByHand, DetailsTab::kExplain, DetailsTab::kLinkGraph}));
+  // An unknown tab is refused when the script is read, naming the tabs there are.
+  try {
+    ParseScript("tab hand\n");
+    ADD_FAILURE() << "an unknown tab was accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("align-by-hand"), std::string::npos) << e.what();
+  }
+}
 
 TEST(UiCommands, SetTakesEveryOptionOfTheTableByItsRegisterSetName) {
   NoWindowHost h;

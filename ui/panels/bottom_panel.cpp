@@ -18,43 +18,33 @@ void DrawBottomPanel(PanelState& s) {
       ImGuiWindowFlags_NoMove | ImGuiWindowFlags_NoResize | ImGuiWindowFlags_NoCollapse | ImGuiWindowFlags_NoTitleBar);
   Controller& c = *s.controller;
   if (c.show_matches_tab) {
-    s.select_matches_tab = true;
     c.show_matches_tab = false;
+    s.select_tab = c.model().show_link_graph ? DetailsTab::kLinkGraph
+                   : c.model().show_matches  ? DetailsTab::kMatches
+                                             : DetailsTab::kLog;
   }
+  struct Tab {
+    DetailsTab tab;
+    const char* label;
+    void (*draw)(PanelState&);
+  };
+  static const Tab kTabs[] = {
+      {DetailsTab::kMatches, "Matches", DrawMatchesTab},
+      {DetailsTab::kPlanePairs, "Plane pairs", DrawPlanePairsTab},
+      {DetailsTab::kLinkGraph, "Link graph", DrawLinkGraphTab},
+      {DetailsTab::kLog, "Log", DrawLogTab},
+      {DetailsTab::kChanges, "Changes", DrawChangesTab},
+      {DetailsTab::kExplain, "Explain", DrawExplainTab},
+      {DetailsTab::kAlignByHand, "Align by hand", DrawHandAlignTab},
+  };
   if (ImGui::BeginTabBar("tabs")) {
-    const bool show_matches = c.model().show_matches;
-    const bool show_graph = c.model().show_link_graph;
-    const bool force_graph = s.select_matches_tab && show_graph;
-    const bool force_matches = s.select_matches_tab && show_matches && !show_graph;
-    const bool force_log = s.select_matches_tab && !show_matches && !show_graph;
-    s.select_matches_tab = false;
-    if (ImGui::BeginTabItem("Matches", nullptr, force_matches ? ImGuiTabItemFlags_SetSelected : 0)) {
-      DrawMatchesTab(s);
-      ImGui::EndTabItem();
-    }
-    if (ImGui::BeginTabItem("Plane pairs")) {
-      DrawPlanePairsTab(s);
-      ImGui::EndTabItem();
-    }
-    if (ImGui::BeginTabItem("Link graph", nullptr, force_graph ? ImGuiTabItemFlags_SetSelected : 0)) {
-      DrawLinkGraphTab(s);
-      ImGui::EndTabItem();
-    }
-    if (ImGui::BeginTabItem("Log", nullptr, force_log ? ImGuiTabItemFlags_SetSelected : 0)) {
-      DrawLogTab(s);
-      ImGui::EndTabItem();
-    }
-    if (ImGui::BeginTabItem("Changes")) {
-      DrawChangesTab(s);
-      ImGui::EndTabItem();
-    }
-    if (ImGui::BeginTabItem("Explain")) {
-      DrawExplainTab(s);
-      ImGui::EndTabItem();
-    }
-    if (ImGui::BeginTabItem("Align by hand")) {
-      DrawHandAlignTab(s);
-      ImGui::EndTabItem();
+    const std::optional<DetailsTab> select = s.select_tab;
+    s.select_tab.reset();
+    for (const Tab& t : kTabs) {
+      if (ImGui::BeginTabItem(t.label, nullptr, select == t.tab ? ImGuiTabItemFlags_SetSelected : 0)) {
+        t.draw(s);
+        ImGui::EndTabItem();
+      }
     }
     ImGui::EndTabBar();
   }

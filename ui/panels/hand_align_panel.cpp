@@ -96,7 +96,8 @@ void DrawHandPhotos(PanelState& s) {
   const Controller::HandPoints& hp = c.hand_points();
   const bool this_pair = hp.target == m.target() && hp.source == m.source();
   const ImVec2 avail = ImGui::GetContentRegionAvail();
-  const float height = std::max(120 * s.scale, avail.y * 0.55f), gap = 8 * s.scale;
+  // The photos are the tab's last rows: they take the rest of it (drag the view's lower edge up for larger ones).
+  const float height = std::max(120 * s.scale, avail.y - ImGui::GetStyle().ItemSpacing.y), gap = 8 * s.scale;
   const float half = (avail.x - gap) / 2;
   for (int side = 0; side < 2; ++side) {
     const int st = side == 0 ? ti : si, n = side == 0 ? tn : sn;

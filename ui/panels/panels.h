@@ -3,6 +3,7 @@
 // registration state of its own. The window (ui/app.cpp) calls them in a fixed order every frame.
 #include <cstdint>
 #include <functional>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -47,9 +48,9 @@ struct PanelState {
   int selected_station = -1;
   int hover_match = -1;
   float match_zoom = 1.0f, match_pan_x = 0, match_pan_y = 0;
-  bool select_matches_tab = false;
-  bool show_details = false;  // the pair card's raw notes
-  bool e57_merged = false;    // Export: the E57 as one merged scan, not one scan per station
+  std::optional<DetailsTab> select_tab;  // brought to the front by the next frame
+  bool show_details = false;             // the pair card's raw notes
+  bool e57_merged = false;               // Export: the E57 as one merged scan, not one scan per station
   // A drag of the selected pair's source in the 3D view (ClickMode::kMoveSource): the cursor's last pixel.
   bool moving_source = false;
   bool turning_source = false;  // shift held at the press: the drag turns the source
