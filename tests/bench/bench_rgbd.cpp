@@ -9,7 +9,11 @@
 //
 // Run (Release build; the peer needs Debian's python3-open3d, one thread, a few seconds a pair):
 //   ninja -C build bench_rgbd
-//   build/bench/bench_rgbd [--data DIR] [--limit N_PER_BIN] [--threads N] [--no-peer] [--csv OUT.csv]
+//   build/bench/bench_rgbd [--data DIR] [--limit N_PER_BIN] [--threads N] [--no-peer] [--csv OUT.csv] [--explain]
+// Each pair's line gives the refusal in full, the refused pose's error, the fine method, the ICP's
+// conditioning and weakest slide, and the free space beyond the noise; below it, the decisions of every step
+// (ExplainPair) for a wrong ok and for a refusal whose pose was within (5 deg, 10 cm), or for every pair
+// with --explain.
 // DIR defaults to ../shared/data/7scenes-redkitchen beside the repository (found from the current
 // folder upwards). Project files are written by ../shared/tools/rgbd_projects.py into a temporary
 // folder. Errors of a failed pair are not counted as successes; medians are over every pair, with a
@@ -181,7 +185,7 @@ void PrintRow(const char* who, const std::string& bin, const Row& r) {
 int main(int argc, char** argv) {
   std::string data = FindUp("shared/data/7scenes-redkitchen"), csv_out;
   int limit = 0, threads = 0;
-  bool peer = true;
+  bool peer = true, explain_all = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&]() -> std::string {
@@ -196,9 +200,11 @@ int main(int argc, char** argv) {
     else if (a == "--threads") threads = std::atoi(next().c_str());
     else if (a == "--no-peer") peer = false;
     else if (a == "--csv") csv_out = next();
+    else if (a == "--explain") explain_all = true;
     else {
-      std::fprintf(stderr,
-                   "usage: bench_rgbd [--data DIR] [--limit N_PER_BIN] [--threads N] [--no-peer] [--csv OUT]\n");
+      std::fprintf(
+          stderr,
+          "usage: bench_rgbd [--data DIR] [--limit N_PER_BIN] [--threads N] [--no-peer] [--csv OUT] [--explain]\n");
       return 2;
     }
   }
@@ -291,6 +297,14 @@ int main(int argc, char** argv) {
     if (p.free_space)
       std::printf(", free space %.2f%% beyond the noise", 100 * (p.free_space->spread - p.free_space->predicted));
     std::printf("  %.2f s (%.2f s with preparation)\n", o.seconds, o.total_seconds);
+    // The decisions behind a wrong ok (outside B) and behind a refusal whose pose was within B.
+    const bool wrong = p.ok && p.evaluation && (o.rot >= 5 || o.trans >= 0.10);
+    const bool true_refused = !p.ok && p.refused_evaluation && p.refused_evaluation->rotation_error_deg < 5 &&
+                              p.refused_evaluation->translation_error_m < 0.10;
+    if (wrong || true_refused || explain_all) {
+      std::printf("      %s:\n", wrong ? "wrong ok" : true_refused ? "refused although within B" : "decisions");
+      for (const std::string& line : ExplainPair(p)) std::printf("      %s\n", line.c_str());
+    }
     std::fflush(stdout);
   }
 
