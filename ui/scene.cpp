@@ -32,7 +32,10 @@
 #include <chrono>
 #include <cmath>
 #include <map>
+#include <queue>
 #include <thread>
+
+#include "core/io/octree.h"
 
 namespace stationreg::ui {
 namespace {
@@ -82,6 +85,42 @@ Ptr<vtkPolyData> PointsPolyData(const std::vector<Eigen::Vector3f>& pos, const s
   return pd;
 }
 
+// A drawn octree node: its points (shared with the loader) and their draw buffers.
+struct NodeActor {
+  OctreeLoader::Points points;
+  Ptr<vtkPolyData> data;
+  Ptr<vtkActor> actor;
+  uint64_t last_used = 0;
+  bool wanted = false;
+};
+
+Ptr<vtkPolyData> NodePolyData(const std::vector<OctreePoint>& pts) {
+  const vtkIdType n = vtkIdType(pts.size());
+  auto p = New<vtkPoints>();
+  p->SetDataTypeToFloat();
+  p->SetNumberOfPoints(n);
+  auto* raw = static_cast<float*>(p->GetVoidPointer(0));
+  for (vtkIdType i = 0; i < n; ++i) {
+    raw[3 * i] = pts[i].x;
+    raw[3 * i + 1] = pts[i].y;
+    raw[3 * i + 2] = pts[i].z;
+  }
+  auto offsets = New<vtkIdTypeArray>();
+  offsets->SetNumberOfValues(2);
+  offsets->SetValue(0, 0);
+  offsets->SetValue(1, n);
+  auto conn = New<vtkIdTypeArray>();
+  conn->SetNumberOfValues(n);
+  vtkIdType* c = conn->GetPointer(0);
+  for (vtkIdType i = 0; i < n; ++i) c[i] = i;
+  auto verts = New<vtkCellArray>();
+  verts->SetData(offsets, conn);
+  auto pd = New<vtkPolyData>();
+  pd->SetPoints(p);
+  if (n > 0) pd->SetVerts(verts);
+  return pd;
+}
+
 struct StationActors {
   // What the colour modes need, compact: photo colour, quantised intensity, plane id per point.
   std::vector<Eigen::Vector3f> positions;
@@ -98,6 +137,17 @@ struct StationActors {
   Ptr<vtkActor> full_actor, lod_actor, plane_actor, outline_actor, normal_actor;
   bool visible = true;
   Mat4 pose = Mat4::Identity();
+  // Drawn from an octree (then `positions` is empty).
+  std::shared_ptr<OctreeFile> octree;
+  int tree_id = -1;
+  std::vector<Eigen::Vector3f> root_sample;                  // the root node's points (framing the view)
+  std::vector<std::pair<uint32_t, int16_t>> plane_of_index;  // sorted by point index
+  std::map<int, NodeActor> nodes;
+  size_t Points() const { return octree ? octree->points() : positions.size(); }
+  int PlaneOf(uint32_t index) const {
+    auto it = std::lower_bound(plane_of_index.begin(), plane_of_index.end(), std::make_pair(index, int16_t(-32768)));
+    return it != plane_of_index.end() && it->first == index ? it->second : -1;
+  }
 };
 
 }  // namespace
@@ -126,13 +176,74 @@ struct Scene::Impl {
   double last_ms = 0;
   size_t last_points = 0;
   bool initialized = false;
+  std::unique_ptr<OctreeLoader> loader;
+  size_t rest_budget = 1000000, memory_budget = size_t(1) << 30, upload_budget = 150000;
+  uint64_t octree_frame = 0;
+  bool octree_pending = false;
+  Scene::OctreeStats octree_stats;
 
   bool Moving() const { return interacting || (Clock::now() - last_motion) < std::chrono::milliseconds(250); }
   size_t Total() const {
     size_t n = 0;
     for (const auto& [i, s] : stations)
-      if (s.visible) n += s.positions.size();
+      if (s.visible) n += s.Points();
     return n;
+  }
+  bool HasOctrees() const {
+    for (const auto& [i, s] : stations)
+      if (s.octree) return true;
+    return false;
+  }
+
+  // The colour of point i of the station's cloud (photo colour, intensity and plane given).
+  void PointColour(const StationActors& s, size_t i, const uint8_t* photo, uint8_t intens, int plane,
+                   unsigned char* o) const {
+    if (!s.override_colours.empty() && i < s.override_colours.size()) {
+      const auto& c = s.override_colours[i];
+      o[0] = c[0];
+      o[1] = c[1];
+      o[2] = c[2];
+      return;
+    }
+    switch (s.own_mode.value_or(mode)) {
+      case ColourMode::kPhoto:
+        o[0] = photo[0];
+        o[1] = photo[1];
+        o[2] = photo[2];
+        break;
+      case ColourMode::kStation:
+        o[0] = s.station_colour[0];
+        o[1] = s.station_colour[1];
+        o[2] = s.station_colour[2];
+        break;
+      case ColourMode::kIntensity: o[0] = o[1] = o[2] = intens; break;
+      case ColourMode::kPlane: {
+        if (plane < 0) {
+          o[0] = o[1] = o[2] = 90;
+        } else {
+          const auto c = PaletteColour(s.planes[plane].id);
+          o[0] = c[0];
+          o[1] = c[1];
+          o[2] = c[2];
+        }
+        break;
+      }
+    }
+  }
+
+  Ptr<vtkUnsignedCharArray> NodeColours(const StationActors& s, const std::vector<OctreePoint>& pts) const {
+    auto a = New<vtkUnsignedCharArray>();
+    a->SetName("colour");
+    a->SetNumberOfComponents(3);
+    a->SetNumberOfTuples(vtkIdType(pts.size()));
+    unsigned char* out = a->GetPointer(0);
+    const bool planes_needed = s.own_mode.value_or(mode) == ColourMode::kPlane && s.override_colours.empty();
+    for (size_t k = 0; k < pts.size(); ++k) {
+      const OctreePoint& p = pts[k];
+      const int plane = planes_needed ? s.PlaneOf(p.index) : -1;
+      PointColour(s, p.index, &p.r, p.intensity, plane, out + 3 * k);
+    }
+    return a;
   }
 
   Ptr<vtkUnsignedCharArray> Colours(const StationActors& s, const std::vector<uint32_t>* subset) const {
@@ -186,6 +297,10 @@ struct Scene::Impl {
   }
 
   void Recolour(StationActors& s) {
+    for (auto& [k, n] : s.nodes) {
+      n.data->GetPointData()->SetScalars(NodeColours(s, *n.points));
+      n.data->Modified();
+    }
     s.full->GetPointData()->SetScalars(Colours(s, nullptr));
     s.lod->GetPointData()->SetScalars(Colours(s, &s.lod_subset));
     s.full->Modified();
@@ -225,9 +340,10 @@ struct Scene::Impl {
     const size_t stride = std::max<size_t>(1, total / 200000);
     for (const auto& [i, s] : stations) {
       if (!s.visible) continue;
-      for (size_t k = 0; k < s.positions.size(); k += stride) {
-        if (!s.positions[k].allFinite()) continue;
-        const Eigen::Vector3d w = (s.pose * s.positions[k].cast<double>().homogeneous()).head<3>();
+      const auto& pos = s.octree ? s.root_sample : s.positions;
+      for (size_t k = 0; k < pos.size(); k += s.octree ? 1 : stride) {
+        if (!pos[k].allFinite()) continue;
+        const Eigen::Vector3d w = (s.pose * pos[k].cast<double>().homogeneous()).head<3>();
         for (int a = 0; a < 3; ++a) v[a].push_back(w[a]);
       }
     }
@@ -331,6 +447,133 @@ struct Scene::Impl {
       s.outline_actor->SetVisibility(s.visible && planes_visible);
       s.normal_actor->SetVisibility(s.visible && planes_visible && normals_visible);
     }
+  }
+
+  OctreeCamera Camera() const {
+    vtkCamera* cam = renderer->GetActiveCamera();
+    vtkMatrix4x4* vp = cam->GetCompositeProjectionTransformMatrix(double(w) / double(h), -1, 1);
+    OctreeCamera c;
+    for (int r = 0; r < 4; ++r)
+      for (int k = 0; k < 4; ++k) c.clip_from_world(r, k) = vp->GetElement(r, k);
+    double p[3];
+    cam->GetPosition(p);
+    c.eye = Vec3(p[0], p[1], p[2]);
+    c.pixels_per_radian = 0.5 * h / std::tan(0.5 * cam->GetViewAngle() * M_PI / 180.0);
+    return c;
+  }
+
+  // The clipping range over what is drawn and every octree's whole cube (nodes not drawn yet included).
+  void ResetClipping() const {
+    if (!HasOctrees()) {
+      renderer->ResetCameraClippingRange();
+      return;
+    }
+    double b[6];
+    renderer->ComputeVisiblePropBounds(b);
+    for (const auto& [i, s] : stations) {
+      if (!s.octree || !s.visible || s.octree->nodes().empty()) continue;
+      const OctreeNode& n = s.octree->nodes()[0];
+      for (int c = 0; c < 8; ++c) {
+        const Eigen::Vector3d p((c & 1) ? n.lo.x() + n.size : n.lo.x(), (c & 2) ? n.lo.y() + n.size : n.lo.y(),
+                                (c & 4) ? n.lo.z() + n.size : n.lo.z());
+        const Vec3 wp = (s.pose * p.homogeneous()).head<3>();
+        for (int a = 0; a < 3; ++a) {
+          if (!(b[2 * a] <= b[2 * a + 1])) b[2 * a] = b[2 * a + 1] = wp[a];
+          b[2 * a] = std::min(b[2 * a], wp[a]);
+          b[2 * a + 1] = std::max(b[2 * a + 1], wp[a]);
+        }
+      }
+    }
+    renderer->ResetCameraClippingRange(b);
+  }
+
+  void RemoveNodes(StationActors& s) {
+    for (auto& [k, n] : s.nodes) renderer->RemoveActor(n.actor);
+    s.nodes.clear();
+    if (s.tree_id >= 0 && loader) loader->RemoveTree(s.tree_id);
+    s.tree_id = -1;
+  }
+
+  // Chooses the octrees' nodes for the camera, asks the loader for them and turns those it has read
+  // into draw buffers (within the upload budget). Returns whether what is drawn changed.
+  bool UpdateOctrees(bool moving) {
+    octree_pending = false;
+    if (!HasOctrees() || !loader) return false;
+    ++octree_frame;
+    const OctreeCamera cam = Camera();
+    std::vector<OctreeInView> trees;
+    std::vector<StationActors*> owner;
+    for (auto& [i, s] : stations) {
+      if (!s.octree || !s.visible) continue;
+      trees.push_back({s.octree.get(), s.pose});
+      owner.push_back(&s);
+    }
+    const size_t budget = (lod && moving) ? lod_budget : std::max(rest_budget, lod_budget);
+    const std::vector<SelectedNode> sel = SelectOctreeNodes(trees, cam, budget, std::max(1.0, point_size));
+    std::vector<SelectedNode> want = sel;
+    for (auto& x : want) x.tree = owner[x.tree]->tree_id;
+    loader->Want(want);
+    for (auto& [i, s] : stations)
+      for (auto& [k, n] : s.nodes) n.wanted = false;
+    bool changed = false;
+    size_t uploaded = 0;
+    Scene::OctreeStats st;
+    st.nodes_wanted = sel.size();
+    for (const SelectedNode& x : sel) {
+      StationActors& s = *owner[x.tree];
+      auto it = s.nodes.find(x.node);
+      if (it == s.nodes.end()) {
+        OctreeLoader::Points pts = loader->Get(s.tree_id, x.node);
+        if (!pts || (uploaded > 0 && uploaded + pts->size() > upload_budget)) {
+          octree_pending = true;
+          continue;
+        }
+        NodeActor na;
+        na.points = pts;
+        na.data = NodePolyData(*pts);
+        na.data->GetPointData()->SetScalars(NodeColours(s, *pts));
+        na.actor = PointActor(na.data);
+        na.actor->SetUserMatrix(ToVtk(s.pose));
+        renderer->AddActor(na.actor);
+        uploaded += pts->size();
+        it = s.nodes.emplace(x.node, std::move(na)).first;
+        changed = true;
+      }
+      it->second.wanted = true;
+      it->second.last_used = octree_frame;
+      ++st.nodes_drawn;
+      st.points_drawn += it->second.points->size();
+    }
+    // Draw buffers not wanted now stay for a while (the camera often comes back), within the budgets.
+    size_t held = 0;
+    std::vector<std::tuple<uint64_t, StationActors*, int>> idle;
+    for (auto& [i, s] : stations) {
+      for (auto& [k, n] : s.nodes) {
+        const bool vis = s.visible && n.wanted;
+        if (bool(n.actor->GetVisibility()) != vis) {
+          n.actor->SetVisibility(vis);
+          changed = true;
+        }
+        held += n.points->size();
+        if (!n.wanted) idle.emplace_back(n.last_used, &s, k);
+      }
+    }
+    std::sort(idle.begin(), idle.end(), [](const auto& a, const auto& b) {
+      return std::get<0>(a) != std::get<0>(b) ? std::get<0>(a) < std::get<0>(b) : std::get<2>(a) < std::get<2>(b);
+    });
+    const size_t keep = budget + rest_budget;
+    for (auto& [t, s, k] : idle) {
+      if (held <= keep) break;
+      NodeActor& n = s->nodes.at(k);
+      held -= n.points->size();
+      renderer->RemoveActor(n.actor);
+      s->nodes.erase(k);
+    }
+    // Points in draw buffers: position, colour and vertex id here, position and colour again in the
+    // renderer's buffers.
+    st.resident_bytes = loader->resident_bytes() + held * (12 + 3 + 8 + 16);
+    octree_stats = st;
+    return changed;
   }
 
   Ptr<vtkActor> LineActor(const std::vector<Vec3>& a, const std::vector<Vec3>& b, const std::vector<bool>* inlier,
@@ -449,6 +692,7 @@ void Scene::ClearStations() {
     for (auto* a :
          {s.full_actor.Get(), s.lod_actor.Get(), s.plane_actor.Get(), s.outline_actor.Get(), s.normal_actor.Get()})
       if (a) d.renderer->RemoveActor(a);
+    d.RemoveNodes(s);
   }
   d.stations.clear();
   d.dirty = true;
@@ -461,6 +705,7 @@ void Scene::RemoveStation(int index) {
   for (auto* a : {it->second.full_actor.Get(), it->second.lod_actor.Get(), it->second.plane_actor.Get(),
                   it->second.outline_actor.Get(), it->second.normal_actor.Get()})
     if (a) d.renderer->RemoveActor(a);
+  d.RemoveNodes(it->second);
   d.stations.erase(it);
   d.RebuildLodSubsets();
   d.dirty = true;
@@ -508,6 +753,53 @@ void Scene::SetStation(int index, const Cloud& cloud, const std::vector<Plane>& 
   d.dirty = true;
 }
 
+void Scene::SetStationOctree(int index, std::shared_ptr<OctreeFile> octree, const std::vector<Plane>& planes,
+                             int colour_index) {
+  auto& d = *impl_;
+  RemoveStation(index);
+  if (!octree) return;
+  if (!d.loader) d.loader = std::make_unique<OctreeLoader>(d.memory_budget);
+  StationActors& s = d.stations[index];
+  s.octree = std::move(octree);
+  s.tree_id = d.loader->AddTree(s.octree);
+  // The root node is an even sample of the whole cloud: it frames the view.
+  if (auto root = d.loader->Fetch(s.tree_id, 0)) {
+    s.root_sample.reserve(root->size());
+    for (const OctreePoint& p : *root) s.root_sample.emplace_back(p.x, p.y, p.z);
+  }
+  s.planes = planes;
+  for (size_t k = 0; k < planes.size(); ++k)
+    for (uint32_t i : planes[k].inliers) s.plane_of_index.emplace_back(i, int16_t(k));
+  std::sort(s.plane_of_index.begin(), s.plane_of_index.end());
+  s.station_colour = StationColour(colour_index);
+  s.full = New<vtkPolyData>();
+  s.full_actor = d.PointActor(s.full);
+  s.lod = New<vtkPolyData>();
+  s.lod_actor = d.PointActor(s.lod);
+  s.full_actor->SetUserMatrix(ToVtk(s.pose));
+  s.lod_actor->SetUserMatrix(ToVtk(s.pose));
+  d.renderer->AddActor(s.full_actor);
+  d.renderer->AddActor(s.lod_actor);
+  d.RebuildLodSubsets();
+  d.BuildPlaneActors(s);
+  d.dirty = true;
+}
+
+void Scene::SetRestBudget(size_t points) {
+  impl_->rest_budget = std::max<size_t>(points, 1000);
+  impl_->dirty = true;
+}
+
+void Scene::SetMemoryBudget(size_t bytes) {
+  impl_->memory_budget = bytes;
+  if (impl_->loader) impl_->loader->SetBudget(bytes);
+  impl_->dirty = true;
+}
+
+void Scene::SetUploadBudget(size_t points_per_frame) { impl_->upload_budget = std::max<size_t>(points_per_frame, 1); }
+
+Scene::OctreeStats Scene::octree_stats() const { return impl_->octree_stats; }
+
 void Scene::SetPlanes(int index, const std::vector<Plane>& planes) {
   auto& d = *impl_;
   auto it = d.stations.find(index);
@@ -515,6 +807,12 @@ void Scene::SetPlanes(int index, const std::vector<Plane>& planes) {
   StationActors& s = it->second;
   s.planes = planes;
   const size_t n = s.positions.size();
+  if (s.octree) {
+    s.plane_of_index.clear();
+    for (size_t k = 0; k < planes.size(); ++k)
+      for (uint32_t i : planes[k].inliers) s.plane_of_index.emplace_back(i, int16_t(k));
+    std::sort(s.plane_of_index.begin(), s.plane_of_index.end());
+  }
   s.plane_of_point.assign(n, -1);
   for (size_t k = 0; k < planes.size(); ++k)
     for (uint32_t i : planes[k].inliers)
@@ -529,7 +827,7 @@ Scene::Pick Scene::PickPoint(double x, double y, double radius_px, const std::ve
   Pick none;
   if (!d.initialized || d.w <= 0 || d.h <= 0) return none;
   vtkCamera* cam = d.renderer->GetActiveCamera();
-  d.renderer->ResetCameraClippingRange();
+  d.ResetClipping();
   vtkMatrix4x4* vp = cam->GetCompositeProjectionTransformMatrix(double(d.w) / double(d.h), -1, 1);
   Eigen::Matrix4d P;
   for (int r = 0; r < 4; ++r)
@@ -544,6 +842,7 @@ Scene::Pick Scene::PickPoint(double x, double y, double radius_px, const std::ve
     double depth = 2, d2 = 0;
     int station = -1;
     size_t point = 0;
+    Eigen::Vector3f local = Eigen::Vector3f::Zero();
     // Whether a candidate beats this one.
     bool Beaten(bool under, double depth_c, double d2_c) const {
       if (!found) return true;
@@ -563,7 +862,7 @@ Scene::Pick Scene::PickPoint(double x, double y, double radius_px, const std::ve
       if (dd > r2) continue;
       const bool under = std::abs(dx) <= cover && std::abs(dy) <= cover;
       if (!best->Beaten(under, depth, dd)) continue;
-      *best = Best{true, under, depth, dd, station, i};
+      *best = Best{true, under, depth, dd, station, i, s.positions[i]};
     }
   };
   Best best;
@@ -584,13 +883,76 @@ Scene::Pick Scene::PickPoint(double x, double y, double radius_px, const std::ve
     for (const Best& b : part)
       if (b.found && best.Beaten(b.covered, b.depth, b.d2)) best = b;
   }
+  // Octrees: every node whose cube covers the cursor on screen, front to back, at full resolution (the
+  // nodes read from the file when not in memory), until no nearer point can be under the cursor.
+  for (const auto& [index, s] : d.stations) {
+    if (!s.visible || !s.octree || !d.loader) continue;
+    if (!only.empty() && std::find(only.begin(), only.end(), index) == only.end()) continue;
+    const Eigen::Matrix4f M = (P * s.pose).cast<float>();
+    const auto& nodes = s.octree->nodes();
+    struct Cand {
+      double near;
+      int node;
+      bool operator<(const Cand& o) const { return near != o.near ? near > o.near : node > o.node; }
+    };
+    std::priority_queue<Cand> queue;
+    auto consider = [&](int k) {
+      const OctreeNode& n = nodes[k];
+      double x0 = 1e300, x1 = -1e300, y0 = 1e300, y1 = -1e300, near = 1e300;
+      for (int c = 0; c < 8; ++c) {
+        const Eigen::Vector4f q =
+            M * Eigen::Vector4f((c & 1) ? n.lo.x() + n.size : n.lo.x(), (c & 2) ? n.lo.y() + n.size : n.lo.y(),
+                                (c & 4) ? n.lo.z() + n.size : n.lo.z(), 1.0f);
+        if (!(q.w() > 0)) {
+          queue.push({-1.0, k});  // reaches behind the eye: cannot be ruled out
+          return;
+        }
+        const double px = (q.x() / q.w() + 1.0) * 0.5 * d.w, py = (1.0 - q.y() / q.w()) * 0.5 * d.h;
+        x0 = std::min(x0, px);
+        x1 = std::max(x1, px);
+        y0 = std::min(y0, py);
+        y1 = std::max(y1, py);
+        near = std::min(near, double(q.z() / q.w()));
+      }
+      if (x < x0 - radius_px || x > x1 + radius_px || y < y0 - radius_px || y > y1 + radius_px) return;
+      queue.push({near, k});
+    };
+    consider(0);
+    int read = 0;
+    while (!queue.empty() && read < 96) {
+      const Cand c = queue.top();
+      queue.pop();
+      if (best.found && best.covered && c.near > best.depth) break;  // all further nodes lie behind
+      const OctreeLoader::Points pts = d.loader->Fetch(s.tree_id, c.node);
+      ++read;
+      if (pts) {
+        for (const OctreePoint& p : *pts) {
+          const Eigen::Vector3f v(p.x, p.y, p.z);
+          const Eigen::Vector4f q = M * v.homogeneous();
+          if (!(q.w() > 0)) continue;
+          const float iw = 1.0f / q.w();
+          const double depth = q.z() * iw;
+          if (depth < -1 || depth > 1) continue;
+          const double px = (q.x() * iw + 1.0) * 0.5 * d.w, py = (1.0 - q.y() * iw) * 0.5 * d.h;
+          const double dx = px - x, dy = py - y, dd = dx * dx + dy * dy;
+          if (dd > r2) continue;
+          const bool under = std::abs(dx) <= cover && std::abs(dy) <= cover;
+          if (!best.Beaten(under, depth, dd)) continue;
+          best = Best{true, under, depth, dd, index, p.index, v};
+        }
+      }
+      for (int k : nodes[c.node].children)
+        if (k >= 0) consider(k);
+    }
+  }
   Pick pk;
   if (!best.found) return pk;
   const StationActors& s = d.stations.at(best.station);
   pk.station = best.station;
   pk.point = best.point;
-  pk.plane = s.plane_of_point.empty() ? -1 : s.plane_of_point[best.point];
-  pk.world = (s.pose * s.positions[best.point].cast<double>().homogeneous()).head<3>();
+  if (s.octree) pk.plane = s.PlaneOf(uint32_t(best.point));
+  else pk.plane = s.plane_of_point.empty() ? -1 : s.plane_of_point[best.point];
+  pk.world = (s.pose * best.local.cast<double>().homogeneous()).head<3>();
   pk.distance_px = std::sqrt(best.d2);
   return pk;
 }
@@ -628,6 +990,7 @@ void Scene::SetStationPose(int index, const Mat4& pose) {
   for (auto* a : {it->second.full_actor.Get(), it->second.lod_actor.Get(), it->second.plane_actor.Get(),
                   it->second.outline_actor.Get(), it->second.normal_actor.Get()})
     if (a) a->SetUserMatrix(m);
+  for (auto& [k, n] : it->second.nodes) n.actor->SetUserMatrix(m);
   d.dirty = true;
 }
 
@@ -653,7 +1016,7 @@ void Scene::SetStationColours(int index, std::vector<std::array<unsigned char, 3
   auto& d = *impl_;
   auto it = d.stations.find(index);
   if (it == d.stations.end()) return;
-  if (!colours.empty() && colours.size() != it->second.positions.size()) return;  // not this cloud's
+  if (!colours.empty() && colours.size() != it->second.Points()) return;  // not this cloud's
   if (colours.empty() && it->second.override_colours.empty()) return;
   it->second.override_colours = std::move(colours);
   d.Recolour(it->second);
@@ -831,6 +1194,7 @@ void Scene::SetPointSize(double px) {
   for (auto& [i, s] : d.stations) {
     s.full_actor->GetProperty()->SetPointSize(float(px));
     s.lod_actor->GetProperty()->SetPointSize(float(px));
+    for (auto& [k, n] : s.nodes) n.actor->GetProperty()->SetPointSize(float(px));
   }
   d.dirty = true;
 }
@@ -943,7 +1307,7 @@ bool Scene::Interacting() const { return impl_->interacting; }
 
 bool Scene::NeedsRefine() const {
   const auto& d = *impl_;
-  return d.last_lod && !d.Moving();
+  return (d.last_lod && !d.Moving()) || d.octree_pending;
 }
 
 bool Scene::Render(bool force) {
@@ -957,17 +1321,21 @@ bool Scene::Render(bool force) {
   }
   const bool want_lod = d.lod && d.Moving() && d.Total() > d.lod_budget;
   if (want_lod != d.last_lod) d.dirty = true;
+  const auto t0 = Clock::now();
+  if (d.HasOctrees() && (d.dirty || force || d.octree_pending)) {
+    if (d.UpdateOctrees(want_lod)) d.dirty = true;
+  }
   if (!d.dirty && !force) return false;
   d.last_lod = want_lod;
   for (auto& [i, s] : d.stations) d.UpdateVisibility(s);
-  d.renderer->ResetCameraClippingRange();
-  const auto t0 = Clock::now();
+  d.ResetClipping();
   d.window->Render();
   glFinish();
   d.last_ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
   size_t drawn = 0;
   for (const auto& [i, s] : d.stations)
-    if (s.visible) drawn += want_lod ? s.lod_subset.size() : s.positions.size();
+    if (s.visible && !s.octree) drawn += want_lod ? s.lod_subset.size() : s.positions.size();
+  if (d.HasOctrees()) drawn += d.octree_stats.points_drawn;
   d.last_points = drawn;
   d.camera_mtime_rendered = cam->GetMTime();
   d.dirty = false;

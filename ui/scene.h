@@ -14,6 +14,10 @@
 #include "core/station/cloud.h"
 #include "ui/model.h"
 
+namespace stationreg {
+class OctreeFile;
+}
+
 namespace stationreg::ui {
 
 struct PlaneStyle {
@@ -39,6 +43,22 @@ class Scene {
   // Adds or replaces station `index` (copies what it draws). `planes` give the plane colour mode.
   void SetStation(int index, const Cloud& cloud, const std::vector<Plane>& planes, int colour_index);
   void RemoveStation(int index);
+  // Adds or replaces station `index` drawn from its octree (core/io/octree.h) instead of a copy of its
+  // cloud: nodes chosen by their size on screen within the point budget (SetLod's while the camera
+  // moves, SetRestBudget's at rest), read on a worker thread within the memory budget, and at most
+  // SetUploadBudget's points turned into draw buffers a frame, so no frame waits for the disk. Planes and
+  // per-point colours refer to the points' indices in the station's cloud, as with SetStation.
+  void SetStationOctree(int index, std::shared_ptr<OctreeFile> octree, const std::vector<Plane>& planes,
+                        int colour_index);
+  void SetRestBudget(size_t points);
+  void SetMemoryBudget(size_t bytes);
+  void SetUploadBudget(size_t points_per_frame);
+  struct OctreeStats {
+    size_t nodes_drawn = 0, points_drawn = 0;  // of the last render
+    size_t nodes_wanted = 0;                   // selected for the last render (drawn or still loading)
+    size_t resident_bytes = 0;                 // node points held in memory (loader and draw buffers)
+  };
+  OctreeStats octree_stats() const;
   // Replaces the planes drawn for station `index` (e.g. after the operator seeded one), keeping its
   // points; plane styles given before keep their order.
   void SetPlanes(int index, const std::vector<Plane>& planes);

@@ -630,18 +630,26 @@ std::vector<SelectedNode> SelectOctreeNodes(const std::vector<OctreeInView>& tre
   // Projected radius in pixels; negative when the cube is wholly outside the view.
   auto measure = [&](int t, const OctreeNode& n) {
     const Eigen::Matrix4d& M = clip_from_station[t];
-    int out_lo[3] = {0, 0, 0}, out_hi[3] = {0, 0, 0};
+    // Culled by the four side planes of the view and by lying behind the eye; the near and far planes
+    // follow what is drawn, so they do not cull.
+    int out_lo[2] = {0, 0}, out_hi[2] = {0, 0}, behind = 0;
     for (int c = 0; c < 8; ++c) {
       const Eigen::Vector4d p((c & 1) ? n.lo.x() + n.size : n.lo.x(), (c & 2) ? n.lo.y() + n.size : n.lo.y(),
                               (c & 4) ? n.lo.z() + n.size : n.lo.z(), 1.0);
       const Eigen::Vector4d q = M * p;
-      for (int a = 0; a < 3; ++a) {
+      if (q.w() <= 0) {
+        ++behind;
+        continue;
+      }
+      for (int a = 0; a < 2; ++a) {
         if (q[a] < -q.w()) ++out_lo[a];
         if (q[a] > q.w()) ++out_hi[a];
       }
     }
-    for (int a = 0; a < 3; ++a)
-      if (out_lo[a] == 8 || out_hi[a] == 8) return -1.0;
+    if (behind == 8) return -1.0;
+    if (behind == 0)
+      for (int a = 0; a < 2; ++a)
+        if (out_lo[a] == 8 || out_hi[a] == 8) return -1.0;
     const Eigen::Vector3d centre =
         (trees[t].world_from_station * (n.lo + Eigen::Vector3f::Constant(0.5f * n.size)).cast<double>().homogeneous())
             .head<3>();

@@ -5,6 +5,15 @@
 // Run (needs an X display; Mesa llvmpipe under Xvfb is the case that matters):
 //   Xvfb :91 -screen 0 1600x1000x24 &   DISPLAY=:91 BUILD/bench/bench_frames [--points 1000000,10000000]
 //        [--frames 12] [--budget 300000] [--width 1170] [--height 600]
+//
+// With --octree DIR: clouds of the given sizes are written to DIR (PLY, streamed; reused when there),
+// their octrees built once (the build timed), then each is opened from its cache and drawn out of core:
+// time to the first picture, frame times while orbiting, frame times while a registration runs in the
+// background (`stationreg register` on a small simulated pair, --stationreg PATH), resident memory;
+// beside it the same view from the cloud held in memory with the in-memory level of detail (SetLod),
+// for the sizes that fit in half the memory available (--compare-max N to limit it).
+//   DISPLAY=:91 BUILD/bench/bench_frames --octree /tmp/frames --points 10000000,100000000
+//        [--memory-mb 1024] [--rest-budget 1000000] [--keep]
 #define GL_GLEXT_PROTOTYPES 1
 #include <GLFW/glfw3.h>
 
@@ -18,17 +27,27 @@
 #include <string>
 #include <vector>
 
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <filesystem>
+#include <fstream>
+#include <thread>
+
+#include "core/io/cloud_io.h"
+#include "core/io/octree.h"
 #include "ui/scene.h"
 
 namespace {
 
 // A room-like synthetic cloud: floor, ceiling, four walls and a few boxes, with colour.
-stationreg::Cloud MakeCloud(size_t n) {
+stationreg::Cloud MakeCloud(size_t n, uint64_t seed = 88172645463325252ull) {
   stationreg::Cloud c;
   c.positions.resize(n);
   c.colors.resize(n);
   c.intensity.resize(n);
-  uint64_t s = 88172645463325252ull;
+  uint64_t s = seed;
   auto rnd = [&]() {
     s ^= s << 13;
     s ^= s >> 7;
@@ -58,15 +77,265 @@ stationreg::Cloud MakeCloud(size_t n) {
   return c;
 }
 
+using Clock = std::chrono::steady_clock;
+double Ms(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+
+// VmRSS / VmHWM / MemAvailable in MB.
+double ProcField(const char* file, const char* key) {
+  std::ifstream f(file);
+  std::string line;
+  while (std::getline(f, line))
+    if (line.rfind(key, 0) == 0) return std::atof(line.c_str() + std::strlen(key)) / 1024.0;
+  return 0;
+}
+
+// The same room as MakeCloud, streamed to a binary PLY chunk by chunk (x y z float, rgb, intensity).
+void WriteRoomPly(const std::string& path, size_t n) {
+  const std::string tmp = path + ".part";
+  {
+    std::ofstream f(tmp, std::ios::binary);
+    f << "ply\nformat binary_little_endian 1.0\nelement vertex " << n
+      << "\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\n"
+         "property uchar blue\nproperty float intensity\nend_header\n";
+    const size_t chunk = 1 << 20;
+    std::vector<char> buf;
+    size_t done = 0;
+    uint64_t seed = 88172645463325252ull;
+    while (done < n) {
+      const size_t k = std::min(chunk, n - done);
+      stationreg::Cloud c = MakeCloud(k, seed);
+      buf.resize(k * 19);
+      char* d = buf.data();
+      for (size_t i = 0; i < k; ++i) {
+        std::memcpy(d, c.positions[i].data(), 12);
+        std::memcpy(d + 12, c.colors[i].data(), 3);
+        std::memcpy(d + 15, &c.intensity[i], 4);
+        d += 19;
+      }
+      f.write(buf.data(), std::streamsize(buf.size()));
+      done += k;
+      seed = seed * 6364136223846793005ull + 1442695040888963407ull;
+    }
+    if (!f) throw std::runtime_error(tmp + ": write error (disk full?)");
+  }
+  std::filesystem::rename(tmp, path);
+}
+
+double CpuMs() {
+  timespec t;
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+  return t.tv_sec * 1e3 + t.tv_nsec / 1e6;
+}
+
+struct FrameStats {
+  double mean = 0, max = 0, cpu = 0;  // wall ms a frame (mean, max), process CPU ms a frame
+  int over100 = 0, n = 0;
+};
+
+template <class F>
+FrameStats Frames(stationreg::ui::Scene& scene, int frames, F&& before) {
+  FrameStats st;
+  double sum = 0;
+  const double c0 = CpuMs();
+  for (int f = 0; f < frames; ++f) {
+    before();
+    scene.Orbit(3.0);
+    const auto t0 = Clock::now();
+    scene.Render(true);
+    const double ms = Ms(t0);
+    sum += ms;
+    st.max = std::max(st.max, ms);
+    if (ms > 100) ++st.over100;
+    glfwPollEvents();
+  }
+  st.n = frames;
+  st.mean = sum / std::max(1, frames);
+  st.cpu = (CpuMs() - c0) / std::max(1, frames);
+  return st;
+}
+
+// A registration in the background: `stationreg register` on a simulated pair, restarted until stopped.
+class BackgroundRegistration {
+ public:
+  BackgroundRegistration(const std::string& stationreg, const std::string& dir) : exe_(stationreg), dir_(dir) {}
+  bool Prepare() {
+    if (exe_.empty() || ::access(exe_.c_str(), X_OK) != 0) return false;
+    if (!std::filesystem::exists(dir_ + "/pair/site.stationreg.json")) {
+      const std::string cmd = exe_ + " simulate --out " + dir_ + "/pair --stations 2 --seed 3 --points-per-station " +
+                              "1000000 --quiet > /dev/null 2>&1";
+      if (std::system(cmd.c_str()) != 0) return false;
+    }
+    return true;
+  }
+  void Start() {
+    stop_ = false;
+    thread_ = std::thread([this] {
+      while (!stop_) {
+        const std::string cmd = exe_ + " register " + dir_ + "/pair/site.stationreg.json --json " + dir_ +
+                                "/pair/result.json > /dev/null 2>&1";
+        if (std::system(cmd.c_str()) != 0) {
+          failed_ = true;
+          return;
+        }
+        ++runs_;
+      }
+    });
+    std::this_thread::sleep_for(std::chrono::milliseconds(1500));  // loading done, registering
+  }
+  void Stop() {
+    stop_ = true;
+    if (thread_.joinable()) thread_.join();
+  }
+  bool failed() const { return failed_; }
+
+ private:
+  std::string exe_, dir_;
+  std::thread thread_;
+  std::atomic<bool> stop_{false}, failed_{false};
+  std::atomic<int> runs_{0};
+};
+
+int RunOctree(const std::string& dir, const std::vector<size_t>& sizes, int frames, int width, int height,
+              size_t budget, size_t rest_budget, size_t memory_mb, size_t compare_max, bool keep,
+              const std::string& stationreg) {
+  std::filesystem::create_directories(dir);
+  BackgroundRegistration reg(stationreg, dir);
+  const bool have_reg = reg.Prepare();
+  if (!have_reg) std::printf("no background registration (stationreg binary not found at '%s')\n", stationreg.c_str());
+  std::printf("view %dx%d, %d orbit frames a run, moving budget %zu points, rest budget %zu, memory budget %zu MB\n",
+              width, height, frames, budget, rest_budget, memory_mb);
+  std::printf("%11s %-9s %9s %9s %10s %10s %9s %8s %8s %10s %10s %8s %9s\n", "points", "view", "build s", "open ms",
+              "1st pic ms", "detail ms", "orbit ms", "cpu ms", "max ms", "w/reg ms", "w/reg max", ">100ms", "RSS MB");
+  for (size_t n : sizes) {
+    const std::string ply = dir + "/room_" + std::to_string(n) + ".ply";
+    const std::string cache = dir + "/room_" + std::to_string(n) + ".octree";
+    if (!std::filesystem::exists(ply)) {
+      const auto t0 = Clock::now();
+      WriteRoomPly(ply, n);
+      std::printf("# wrote %s in %.1f s\n", ply.c_str(), Ms(t0) / 1000);
+    }
+    stationreg::OctreeOptions o;
+    stationreg::OctreeBuildStats bs;
+    {
+      stationreg::OpenOrBuildOctree(ply, cache, o, nullptr, &bs);
+      if (!bs.reused)
+        std::printf("# octree of %zu points: %zu nodes, %d spill passes, built in %.1f s\n", bs.points, bs.nodes,
+                    bs.spill_passes, bs.build_seconds);
+    }
+    const std::string build_s = bs.reused ? std::string("cached") : std::to_string(bs.build_seconds).substr(0, 6);
+    FrameStats orbit, busy;
+    double open_ms = 0, first_ms = 0, detail_ms = 0, rss = 0;
+    {
+      stationreg::ui::Scene scene;
+      scene.Initialize(width, height);
+      scene.SetLod(true, budget);
+      scene.SetRestBudget(rest_budget);
+      scene.SetMemoryBudget(memory_mb << 20);
+      const auto t0 = Clock::now();
+      auto tree = stationreg::OpenOrBuildOctree(ply, cache, o);
+      scene.SetStationOctree(0, tree, {}, 0);
+      open_ms = Ms(t0);
+      scene.ApplyCamera(stationreg::ui::CameraPreset::kFit);
+      while (true) {
+        scene.Render(true);
+        glfwPollEvents();
+        if (scene.octree_stats().points_drawn > 0) break;
+        if (Ms(t0) > 60000) break;
+      }
+      first_ms = Ms(t0);
+      while (scene.NeedsRefine() && Ms(t0) < 120000) {
+        scene.Render();
+        glfwPollEvents();
+      }
+      detail_ms = Ms(t0);
+      orbit = Frames(scene, frames, [] {});
+      rss = ProcField("/proc/self/status", "VmRSS:");
+      if (have_reg) {
+        reg.Start();
+        busy = Frames(scene, frames, [] {});
+        reg.Stop();
+      }
+    }
+    std::printf("%11zu %-9s %9s %9.0f %10.0f %10.0f %9.1f %8.1f %8.1f %10.1f %10.1f %8d %9.0f\n", n, "octree",
+                build_s.c_str(), open_ms, first_ms, detail_ms, orbit.mean, orbit.cpu, orbit.max, busy.mean, busy.max,
+                orbit.over100 + busy.over100, rss);
+    std::fflush(stdout);
+    // The same view from the cloud in memory with the in-memory level of detail.
+    const double avail = ProcField("/proc/meminfo", "MemAvailable:");
+    const double need = double(n) * 90 / 1048576.0;  // cloud, the scene's copies and the draw buffers
+    if (n > compare_max || need > avail / 2) {
+      std::printf("%11zu %-9s not run: needs about %.0f MB, %.0f MB available (limit: half)\n", n, "in-memory", need,
+                  avail);
+    } else {
+      FrameStats mo, mb;
+      double mfirst = 0, mrss = 0;
+      {
+        stationreg::ui::Scene scene;
+        scene.Initialize(width, height);
+        const auto t0 = Clock::now();
+        {
+          const stationreg::Cloud cloud = stationreg::ReadCloudFile(ply);
+          scene.SetStation(0, cloud, {}, 0);
+        }
+        scene.SetLod(true, budget);
+        scene.ApplyCamera(stationreg::ui::CameraPreset::kFit);
+        scene.Render(true);
+        mfirst = Ms(t0);
+        scene.Orbit(1.0);
+        scene.Render(true);  // the subsample's buffers
+        mo = Frames(scene, frames, [] {});
+        mrss = ProcField("/proc/self/status", "VmRSS:");
+        if (have_reg) {
+          reg.Start();
+          mb = Frames(scene, frames, [] {});
+          reg.Stop();
+        }
+      }
+      std::printf("%11zu %-9s %9s %9s %10.0f %10s %9.1f %8.1f %8.1f %10.1f %10.1f %8d %9.0f\n", n, "in-memory", "-",
+                  "-", mfirst, "-", mo.mean, mo.cpu, mo.max, mb.mean, mb.max, mo.over100 + mb.over100, mrss);
+      std::printf("%11zu ratio in-memory/octree: first picture %.1fx, orbit frame %.1fx, resident memory %.1fx\n", n,
+                  mfirst / first_ms, mo.mean / orbit.mean, mrss / rss);
+    }
+    std::fflush(stdout);
+    if (!keep) {
+      std::filesystem::remove(ply);
+      std::filesystem::remove(cache);
+    }
+  }
+  if (reg.failed()) std::printf("note: the background registration failed\n");
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   std::vector<size_t> sizes = {1000000, 10000000};
   int frames = 12, width = 1170, height = 600;
-  size_t budget = 300000;
+  size_t budget = 300000, rest_budget = 1000000, memory_mb = 1024, compare_max = size_t(-1);
+  std::string octree_dir;
+  bool keep = false;
+  std::string stationreg = (std::filesystem::path(argv[0]).parent_path().parent_path() / "stationreg").string();
+  for (int i = 1; i < argc; ++i) {
+    if (std::string(argv[i]) == "--keep") {
+      keep = true;
+      for (int j = i; j + 1 < argc; ++j) argv[j] = argv[j + 1];
+      --argc;
+      break;
+    }
+  }
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string k = argv[i], v = argv[i + 1];
-    if (k == "--points") {
+    if (k == "--octree") {
+      octree_dir = v;
+    } else if (k == "--rest-budget") {
+      rest_budget = std::stoull(v);
+    } else if (k == "--memory-mb") {
+      memory_mb = std::stoull(v);
+    } else if (k == "--compare-max") {
+      compare_max = std::stoull(v);
+    } else if (k == "--stationreg") {
+      stationreg = v;
+    } else if (k == "--points") {
       sizes.clear();
       std::stringstream ss(v);
       for (std::string t; std::getline(ss, t, ',');) sizes.push_back(std::stoull(t));
@@ -96,6 +365,13 @@ int main(int argc, char** argv) {
   glfwMakeContextCurrent(win);
   glfwSwapInterval(0);
   std::printf("GL renderer: %s\n", reinterpret_cast<const char*>(glGetString(GL_RENDERER)));
+  if (!octree_dir.empty()) {
+    const int rc = RunOctree(octree_dir, sizes, frames, width, height, budget, rest_budget, memory_mb, compare_max,
+                             keep, stationreg);
+    glfwDestroyWindow(win);
+    glfwTerminate();
+    return rc;
+  }
   std::printf("view %dx%d, %d orbit frames per run, moving budget %zu points\n", width, height, frames, budget);
   std::printf("%12s  %14s  %14s  %14s  %8s  %14s  %10s\n", "points", "LOD off ms/fr", "LOD on ms/fr", "rest frame ms",
               "speed-up", "upload+1st ms", "pick ms");
