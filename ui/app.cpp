@@ -50,9 +50,17 @@ class App : public SceneSink, public ScriptHost {
     ClearTextures();
     applied_distance_.clear();
     scene_.ClearStations();
+    octree_stations_.clear();
   }
   void ShowStation(int index, const Cloud& cloud, const std::vector<Plane>& planes) override {
-    scene_.SetStation(index, cloud, planes, index);
+    if (octree_stations_.count(index)) scene_.SetPlanes(index, planes);  // drawn from its octree
+    else scene_.SetStation(index, cloud, planes, index);
+  }
+  void ShowStationOctree(int index, std::shared_ptr<OctreeFile> octree) override {
+    scene_.SetStationOctree(index, std::move(octree), {}, index);
+    octree_stations_.insert(index);
+    if (const Session* session = controller_.session())
+      scene_.SetStationPose(index, DisplayPose(controller_.model(), session->project(), index));
   }
   void ShowPlanes(int index, const std::vector<Plane>& planes) override { scene_.SetPlanes(index, planes); }
   void FitCamera() override {
@@ -122,6 +130,7 @@ class App : public SceneSink, public ScriptHost {
   // GLFW callbacks (chained by ImGui's backend, which is installed after them).
   std::vector<InputEvent> events_;
   std::vector<std::string> drops_;
+  std::set<int> octree_stations_;  // stations drawn from their octree
 
  private:
   bool InitWindow();
@@ -337,6 +346,9 @@ int App::Run() {
     const WindowSettings settings = LoadWindowSettings();
     Model& m = controller_.model();
     m.lod_budget = settings.point_budget_moving;
+    scene_.SetRestBudget(size_t(settings.point_budget_rest));
+    scene_.SetMemoryBudget(size_t(settings.octree_memory_mb) << 20);
+    controller_.SetOctreeMinPoints(size_t(settings.octree_min_points));
     m.point_size = float(settings.point_size_px);
     controller_.recent() = RecentProjects(RecentProjects::DefaultFile(), size_t(settings.recent_projects_max));
   } catch (const InputError& e) {

@@ -12,6 +12,7 @@
 #include "core/common/atomic_file.h"
 #include "core/common/error.h"
 #include "core/common/paths.h"
+#include "core/io/octree.h"
 #include "core/io/project_io.h"
 #include "core/io/scan_files.h"
 #include "core/io/scan_files_import.h"
@@ -19,6 +20,7 @@
 #include "core/pipeline/export_e57.h"
 #include "core/pipeline/options_table.h"
 #include "core/pipeline/report.h"
+#include "core/pipeline/station_cache.h"
 #include "ui/view_state.h"
 
 namespace fs = std::filesystem;
@@ -132,7 +134,30 @@ void Controller::StartJob(JobKind kind, const std::string& name, std::function<s
   });
 }
 
+void Controller::OfferOctree(const Session* session, int station, std::shared_ptr<OctreeFile> octree) {
+  {
+    std::lock_guard<std::mutex> lock(octree_mutex_);
+    octree_ready_.emplace_back(session, station, std::move(octree));
+  }
+  if (sink_) sink_->WakeUp();
+}
+
 void Controller::Poll() {
+  {
+    std::vector<std::tuple<const Session*, int, std::shared_ptr<OctreeFile>>> ready;
+    {
+      std::lock_guard<std::mutex> lock(octree_mutex_);
+      ready.swap(octree_ready_);
+    }
+    bool first = false;
+    for (auto& [session, i, octree] : ready) {
+      if (session != session_.get() || !sink_ || i >= int(model_.stations().size())) continue;
+      first = first || !octree_shown_any_;
+      octree_shown_any_ = true;
+      sink_->ShowStationOctree(i, octree);
+    }
+    if (first && sink_) sink_->FitCamera();
+  }
   if (!job_.running()) StartDistances();
   if (!job_.running() || !job_.finished) return;
   job_.thread.join();
@@ -246,6 +271,7 @@ Controller::Carry Controller::CarryNow() const {
 
 void Controller::ReplaceSession(Project project, const std::string& why, Carry carry) {
   if (sink_) sink_->ClearStations();
+  octree_shown_any_ = false;
   planes_.assign(project.stations.size(), {});
   grown_.clear();
   model_.SetProject(project);
@@ -289,11 +315,50 @@ void Controller::StartPrepare(Carry carry) {
       JobKind::kLoad, "loading stations", [this, session, n, options, grown](JobControl& job) -> std::function<void()> {
         auto failures = std::make_shared<std::map<int, std::string>>();
         auto regrown = std::make_shared<std::vector<std::pair<std::string, size_t>>>();
+        const size_t octree_min = octree_min_points_;
         for (int i = 0; i < n; ++i) {
           job_station_ = i;
           job.Check();
           try {
+            // The view's octree, when cached for the station's inputs as they are: drawn at once.
+            std::string octree_inputs, octree_path;
+            bool offered = false;
+            if (octree_min > 0) {
+              try {
+                octree_inputs = StationCache::BaseKey(session->project(), i, options.texture);
+                octree_path = StationCache(DefaultCacheDir(session->project()))
+                                  .EntryPath(StationCache::Part::kBase, session->project().stations[i].id) +
+                              ".view.octree";
+                std::string why;
+                if (auto t = OctreeFile::Open(octree_path, CloudOctreeKey(octree_inputs, OctreeOptions()), &why)) {
+                  OfferOctree(session, i, t);
+                  offered = true;
+                }
+              } catch (const InputError&) {
+                octree_inputs.clear();  // the station's files: PrepareStation says what is wrong
+              }
+            }
             session->PrepareStation(i, options, &job);
+            const Cloud& cloud = session->project().stations[i].cloud;
+            if (!octree_inputs.empty() && cloud.size() >= octree_min) {
+              try {
+                OctreeBuildStats bs;
+                auto t = OpenOrBuildOctree(cloud, octree_inputs, octree_path, OctreeOptions(), &job, &bs);
+                if (!offered || !bs.reused) OfferOctree(session, i, t);
+                if (!bs.reused) {
+                  std::lock_guard<std::mutex> lock(notes_mutex_);
+                  load_notes_.push_back(Fmt("station %s: the view's octree of %zu points built in %.1f s (%s)",
+                                            session->project().stations[i].id.c_str(), bs.points, bs.build_seconds,
+                                            octree_path.c_str()));
+                }
+              } catch (const Cancelled&) {
+                throw;
+              } catch (const InputError& e) {
+                std::lock_guard<std::mutex> lock(notes_mutex_);
+                load_notes_.push_back("station " + session->project().stations[i].id +
+                                      ": drawn from memory (no octree: " + e.what() + ")");
+              }
+            }
             // Planes the operator grew, grown again from the same points (the same planes).
             for (const auto& [id, point] : *grown) {
               if (id != session->project().stations[i].id) continue;

@@ -15,12 +15,17 @@
 #include <set>
 #include <string>
 #include <thread>
+#include <tuple>
 #include <vector>
 
 #include "core/common/progress.h"
 #include "core/pipeline/pipeline.h"
 #include "ui/links.h"
 #include "ui/model.h"
+
+namespace stationreg {
+class OctreeFile;
+}
 
 namespace stationreg::ui {
 
@@ -37,6 +42,9 @@ class SceneSink {
     (void)lo;
     (void)hi;
   }
+  // Draws station `index` from its octree (stations of at least Controller::SetOctreeMinPoints points),
+  // before its cloud is loaded; ShowStation for that station later gives its planes only.
+  virtual void ShowStationOctree(int index, std::shared_ptr<OctreeFile> octree) { (void)index, (void)octree; }
   virtual void ProjectChanged(const std::string& title) = 0;
   // Called from the worker thread when a job ends (wakes the frame loop).
   virtual void WakeUp() = 0;
@@ -187,6 +195,10 @@ class Controller {
 
   // Jobs.
   void Poll();  // once a frame: applies a finished job's outcome
+  // Stations of at least this many points are drawn from an octree of their cloud, cached beside the
+  // project (in DefaultCacheDir, STATION's entry + ".view.octree") and built by the loading job when missing or stale;
+  // 0: every station from memory.
+  void SetOctreeMinPoints(size_t points) { octree_min_points_ = points; }
   bool busy() const { return job_.running(); }
   JobKind job_kind() const { return job_.kind; }
   const std::string& job_name() const { return job_.name; }
@@ -279,6 +291,12 @@ class Controller {
   Job job_;
   std::atomic<int> job_station_{0};
   int job_stations_ = 0;
+  // Octrees of the view opened or built by the loading job, handed to the sink by Poll.
+  std::atomic<size_t> octree_min_points_{5000000};
+  std::mutex octree_mutex_;
+  bool octree_shown_any_ = false;
+  std::vector<std::tuple<const Session*, int, std::shared_ptr<OctreeFile>>> octree_ready_;
+  void OfferOctree(const Session* session, int station, std::shared_ptr<OctreeFile> octree);
   mutable std::mutex pair_progress_mutex_;
   std::map<std::string, std::string> pair_progress_;
   void StartDistances();

@@ -524,7 +524,9 @@ struct Scene::Impl {
       auto it = s.nodes.find(x.node);
       if (it == s.nodes.end()) {
         OctreeLoader::Points pts = loader->Get(s.tree_id, x.node);
-        if (!pts || (uploaded > 0 && uploaded + pts->size() > upload_budget)) {
+        // While the camera moves, a third of the uploads: the frame stays short.
+        const size_t upload = moving ? std::max<size_t>(1, upload_budget / 3) : upload_budget;
+        if (!pts || (uploaded > 0 && uploaded + pts->size() > upload)) {
           octree_pending = true;
           continue;
         }

@@ -336,11 +336,16 @@ std::string OctreeKey(const std::string& cloud_path, const OctreeOptions& option
   return k.str();
 }
 
-void BuildOctree(const std::string& cloud_path, const std::string& octree_path, const OctreeOptions& options,
-                 JobControl* job, OctreeBuildStats* stats) {
+namespace {
+
+using Chunks = std::function<void(const std::function<void(const Cloud&)>&)>;
+
+// The build over a cloud handed over in chunks (twice, the same each time); `source` names it.
+void Build(const Chunks& chunks_of, const std::string& source, const std::string& key, const std::string& octree_path,
+           const OctreeOptions& options, JobControl* job, OctreeBuildStats* stats) {
   options.Check();
   const auto t0 = std::chrono::steady_clock::now();
-  const std::string key = OctreeKey(cloud_path, options);
+  const std::string& cloud_path = source;
   // Pass 1: bounds, count, attributes and the intensity range (from an even sample).
   Eigen::Vector3f lo = Eigen::Vector3f::Constant(std::numeric_limits<float>::max()), hi = -lo;
   size_t count = 0;
@@ -348,9 +353,8 @@ void BuildOctree(const std::string& cloud_path, const std::string& octree_path, 
   Eigen::Vector3d shift = Eigen::Vector3d::Zero();
   std::vector<float> sample;
   size_t stride = 1;
-  const size_t chunk = 1 << 20;
   ReportProgress(job, 0.0, "octree: reading " + cloud_path);
-  ForEachCloudChunk(cloud_path, chunk, [&](const Cloud& c) {
+  chunks_of([&](const Cloud& c) {
     if (first) {
       colour = c.HasColors();
       intensity = c.HasIntensity();
@@ -421,7 +425,7 @@ void BuildOctree(const std::string& cloud_path, const std::string& octree_path, 
     Source from_cloud = [&](const Batch& sink) {
       std::vector<OctreePoint> buf;
       uint32_t index = 0;
-      ForEachCloudChunk(cloud_path, chunk, [&](const Cloud& c) {
+      chunks_of([&](const Cloud& c) {
         buf.resize(c.size());
         for (size_t i = 0; i < c.size(); ++i) {
           OctreePoint& p = buf[i];
@@ -485,6 +489,58 @@ void BuildOctree(const std::string& cloud_path, const std::string& octree_path, 
     stats->spill_passes = passes;
     stats->build_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   }
+}
+
+}  // namespace
+
+void BuildOctree(const std::string& cloud_path, const std::string& octree_path, const OctreeOptions& options,
+                 JobControl* job, OctreeBuildStats* stats) {
+  options.Check();
+  const std::string key = OctreeKey(cloud_path, options);
+  Build([&](const std::function<void(const Cloud&)>& sink) { ForEachCloudChunk(cloud_path, size_t(1) << 20, sink); },
+        cloud_path, key, octree_path, options, job, stats);
+}
+
+std::string CloudOctreeKey(const std::string& inputs_key, const OctreeOptions& options) {
+  return "stationreg-octree " + std::to_string(kVersion) + " of a station's cloud\n" + inputs_key + "\noptions " +
+         options.KeyText() + "\n";
+}
+
+std::shared_ptr<OctreeFile> OpenOrBuildOctree(const Cloud& cloud, const std::string& inputs_key,
+                                              const std::string& octree_path, const OctreeOptions& options,
+                                              JobControl* job, OctreeBuildStats* stats) {
+  options.Check();
+  const std::string key = CloudOctreeKey(inputs_key, options);
+  std::string why;
+  if (auto t = OctreeFile::Open(octree_path, key, &why); t && t->points() == cloud.size()) {
+    if (stats) {
+      *stats = OctreeBuildStats();
+      stats->reused = true;
+      stats->points = t->points();
+      stats->nodes = t->nodes().size();
+    }
+    return t;
+  }
+  OctreeBuildStats local;
+  Build(
+      [&](const std::function<void(const Cloud&)>& sink) {
+        const size_t per = size_t(1) << 20;
+        Cloud part;
+        part.shift = cloud.shift;
+        for (size_t b = 0; b < cloud.size(); b += per) {
+          const size_t e = std::min(cloud.size(), b + per);
+          part.positions.assign(cloud.positions.begin() + b, cloud.positions.begin() + e);
+          if (cloud.HasColors()) part.colors.assign(cloud.colors.begin() + b, cloud.colors.begin() + e);
+          if (cloud.HasIntensity()) part.intensity.assign(cloud.intensity.begin() + b, cloud.intensity.begin() + e);
+          sink(part);
+        }
+      },
+      "the station's cloud", key, octree_path, options, job, &local);
+  local.rebuilt_why = why;
+  if (stats) *stats = local;
+  auto t = OctreeFile::Open(octree_path, key, &why);
+  if (!t) throw InputError(why + " (just after building it)");
+  return t;
 }
 
 std::shared_ptr<OctreeFile> OctreeFile::Open(const std::string& path, const std::string& key, std::string* why) {

@@ -27,6 +27,7 @@
 #include <vector>
 
 #include "core/common/progress.h"
+#include "core/station/cloud.h"
 
 namespace stationreg {
 
@@ -113,6 +114,14 @@ void BuildOctree(const std::string& cloud_path, const std::string& octree_path, 
 std::shared_ptr<OctreeFile> OpenOrBuildOctree(const std::string& cloud_path, const std::string& octree_path,
                                               const OctreeOptions& options, JobControl* job = nullptr,
                                               OctreeBuildStats* stats = nullptr);
+
+// The octree of a cloud held in memory (a station's loaded and coloured cloud), keyed by the text of
+// the inputs that decided that cloud (`inputs_key`, e.g. StationCache::BaseKey) and the options; the
+// cached file is used when it was built for that key and holds as many points as the cloud.
+std::string CloudOctreeKey(const std::string& inputs_key, const OctreeOptions& options);
+std::shared_ptr<OctreeFile> OpenOrBuildOctree(const Cloud& cloud, const std::string& inputs_key,
+                                              const std::string& octree_path, const OctreeOptions& options,
+                                              JobControl* job = nullptr, OctreeBuildStats* stats = nullptr);
 
 // Which nodes to draw for a camera.
 struct OctreeCamera {

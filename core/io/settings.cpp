@@ -68,6 +68,9 @@ WindowSettings ParseWindowSettings(const std::string& json_text, const std::stri
   if (const json* v = Section(root, "view", where)) {
     ReadDouble(*v, "view", "point_size_px", 1.0, 8.0, where, &s.point_size_px);
     ReadInt(*v, "view", "point_budget_moving", 50000, 2000000, where, &s.point_budget_moving);
+    ReadInt(*v, "view", "point_budget_rest", 50000, 50000000, where, &s.point_budget_rest);
+    ReadInt(*v, "view", "octree_min_points", 0, 2000000000, where, &s.octree_min_points);
+    ReadInt(*v, "view", "octree_memory_mb", 16, 1 << 20, where, &s.octree_memory_mb);
   }
   if (unused) {
     static const std::set<std::string> known = {"format",
@@ -76,7 +79,10 @@ WindowSettings ParseWindowSettings(const std::string& json_text, const std::stri
                                                 "window.height",
                                                 "interface.recent_projects_max",
                                                 "view.point_size_px",
-                                                "view.point_budget_moving"};
+                                                "view.point_budget_moving",
+                                                "view.point_budget_rest",
+                                                "view.octree_min_points",
+                                                "view.octree_memory_mb"};
     for (auto it = root.begin(); it != root.end(); ++it) {
       if (it.value().is_object()) {
         for (auto jt = it.value().begin(); jt != it.value().end(); ++jt)

@@ -6,7 +6,8 @@
 //   { "format": "stationreg-settings", "version": 1,
 //     "window": { "width": 1600, "height": 1000 },
 //     "interface": { "recent_projects_max": 10 },
-//     "view": { "point_size_px": 2.0, "point_budget_moving": 300000 } }
+//     "view": { "point_size_px": 2.0, "point_budget_moving": 300000, "point_budget_rest": 1000000,
+//               "octree_min_points": 5000000, "octree_memory_mb": 1024 } }
 #include <string>
 #include <vector>
 
@@ -17,6 +18,11 @@ struct WindowSettings {
   int recent_projects_max = 10;      // projects listed under "Recent projects"
   double point_size_px = 2.0;        // point size in the 3D view
   int point_budget_moving = 300000;  // points drawn while the camera moves (level of detail)
+  // Stations of at least octree_min_points points are drawn from an octree (out of core): at most
+  // point_budget_rest points at rest, node points held in memory within octree_memory_mb.
+  int point_budget_rest = 1000000;
+  int octree_min_points = 5000000;  // 0: every station from memory
+  int octree_memory_mb = 1024;
 };
 
 // The settings in a settings file's text; `where` names it in messages. `unused` (when given) receives the

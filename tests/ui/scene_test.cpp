@@ -9,6 +9,9 @@
 #include <cstdlib>
 #include <thread>
 
+#include "core/io/cloud_io.h"
+#include "core/io/octree.h"
+#include "tests/test_support.h"
 #include "ui/scene.h"
 
 using namespace stationreg;
@@ -150,4 +153,93 @@ TEST_F(SceneTest, PicksTheFrontMostPointUnderTheCursorWithItsStationAndPlane) {
   // A station's own colour mode renders.
   scene.SetStationColourMode(0, ColourMode::kPlane);
   EXPECT_TRUE(scene.Render());
+}
+
+namespace {
+
+std::shared_ptr<OctreeFile> GridOctree(const std::string& name, const Cloud& c) {
+  const std::string dir = test::ScratchDir("scene_octree");
+  WritePly(dir + "/" + name + ".ply", c);
+  OctreeOptions o;
+  o.grid = 16;
+  o.leaf_points = 2000;
+  o.node_points = 1000;
+  return OpenOrBuildOctree(dir + "/" + name + ".ply", dir + "/" + name + ".octree", o);
+}
+
+// Renders until the octree's nodes for the view are in (the loader reads on its own thread).
+void Settle(Scene& scene) {
+  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+  do {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    scene.Render(true);
+  } while (scene.NeedsRefine() && std::chrono::steady_clock::now() < until);
+}
+
+}  // namespace
+
+TEST_F(SceneTest, OctreeStationsDrawWithinTheBudgetsAndPickLikeTheCloud) {
+  const Cloud ground = Grid(300);  // 90,000 points, 3 m square
+  Plane floor;
+  floor.id = 7;
+  for (uint32_t i = 0; i < ground.size(); ++i)
+    if (ground.positions[i].x() < 1.5f) floor.inliers.push_back(i);  // the left half
+  Scene mem, oct;
+  mem.Initialize(320, 240);
+  oct.Initialize(320, 240);
+  mem.SetStation(0, ground, {floor}, 0);
+  oct.SetStationOctree(0, GridOctree("ground", ground), {floor}, 0);
+  EXPECT_EQ(oct.total_points(), ground.size());
+  oct.SetLod(true, 20000);
+  oct.SetRestBudget(200000);
+  // The same camera in both (the presets frame an octree by its root's sample, a subsample).
+  for (Scene* s : {&mem, &oct}) {
+    s->ApplyCamera(CameraPreset::kTop);
+    s->FrameBox(Vec3(0, 0, 0), Vec3(3, 3, 0));
+  }
+  mem.Render();
+  Settle(oct);
+  EXPECT_EQ(oct.last_drawn_points(), ground.size()) << "at rest, within the rest budget: every point";
+  EXPECT_GT(oct.octree_stats().nodes_drawn, 1u);
+  // While moving: the moving budget.
+  oct.Orbit(5);
+  oct.Render(true);
+  EXPECT_LE(oct.last_drawn_points(), 20000u);
+  EXPECT_GT(oct.last_drawn_points(), 0u);
+  oct.Orbit(-5);
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  Settle(oct);
+  // A small rest budget: fewer points, the coarse ones first.
+  oct.SetRestBudget(30000);
+  Settle(oct);
+  EXPECT_LE(oct.last_drawn_points(), 30000u);
+  // Picking: the same point as over the cloud in memory, at full precision, with its plane.
+  for (const Vec3& at : {Vec3(0.75, 1.5, 0), Vec3(2.25, 0.51, 0), Vec3(1.234, 2.345, 0)}) {
+    double x = 0, y = 0;
+    ASSERT_TRUE(mem.WorldToView(at, &x, &y));
+    const Scene::Pick a = mem.PickPoint(x, y), b = oct.PickPoint(x, y);
+    ASSERT_EQ(a.station, 0);
+    ASSERT_EQ(b.station, 0);
+    // Coplanar points under the cursor tie in depth: each picks one of them, at the same spot.
+    EXPECT_LT((a.world - b.world).norm(), 0.05) << at.transpose();
+    EXPECT_LT((b.world - at).norm(), 0.05) << at.transpose();
+    // The octree's point is the cloud's point at full precision, with its plane.
+    EXPECT_EQ(b.world.cast<float>(), ground.positions[b.point]);
+    EXPECT_EQ(b.plane, ground.positions[b.point].x() < 1.5f ? 0 : -1);
+    EXPECT_EQ(a.plane, b.plane);
+  }
+  // Colour modes and a pose over the octree render; the pose moves the picked point.
+  oct.SetColourMode(ColourMode::kPlane);
+  EXPECT_TRUE(oct.Render(true));
+  oct.SetStationPose(0, MakeRigid(Mat3::Identity(), Vec3(0, 0, 0.5)));
+  mem.SetStationPose(0, MakeRigid(Mat3::Identity(), Vec3(0, 0, 0.5)));
+  mem.Render(true);
+  Settle(oct);
+  double x = 0, y = 0;
+  ASSERT_TRUE(mem.WorldToView(Vec3(0.75, 1.5, 0.5), &x, &y));
+  EXPECT_LT((oct.PickPoint(x, y).world - mem.PickPoint(x, y).world).norm(), 0.05);
+  EXPECT_NEAR(oct.PickPoint(x, y).world.z(), 0.5, 1e-6);
+  EXPECT_LE(oct.octree_stats().resident_bytes, size_t(64) << 20);
+  oct.RemoveStation(0);
+  EXPECT_EQ(oct.total_points(), 0u);
 }
