@@ -3,12 +3,17 @@
 // placement, the pair card, and the script command table.
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <cmath>
+#include <filesystem>
 #include <limits>
 #include <set>
+#include <thread>
 
 #include "core/common/error.h"
+#include "core/io/octree.h"
 #include "core/pipeline/options_table.h"
+#include "tests/test_support.h"
 #include "ui/commands.h"
 #include "ui/controller.h"
 #include "ui/links.h"
@@ -484,4 +489,83 @@ TEST(ViewState, TheMovedSourceIsDrawnWhereTheOperatorPlacedItForItsPairOnly) {
   EXPECT_LT((DisplayPose(m, p, 0) - *p.stations[0].world_from_station).cwiseAbs().maxCoeff(), 1e-12);
   m.SelectPair("A", "C");
   EXPECT_LT((DisplayPose(m, p, 1) - Mat4::Identity()).cwiseAbs().maxCoeff(), 1e-12);
+}
+
+namespace {
+
+// Records what the controller shows.
+class RecordingSink : public SceneSink {
+ public:
+  std::vector<int> octrees, clouds;
+  std::vector<size_t> octree_points;
+  void ClearStations() override {
+    octrees.clear();
+    clouds.clear();
+  }
+  void ShowStation(int index, const Cloud&, const std::vector<Plane>&) override { clouds.push_back(index); }
+  void ShowStationOctree(int index, std::shared_ptr<OctreeFile> octree) override {
+    octrees.push_back(index);
+    octree_points.push_back(octree ? octree->points() : 0);
+  }
+  void ShowPlanes(int, const std::vector<Plane>&) override {}
+  void FitCamera() override {}
+  void ProjectChanged(const std::string&) override {}
+  void WakeUp() override {}
+};
+
+void OpenAndWait(Controller& c, const std::string& project) {
+  c.OpenProject(project);
+  const auto until = std::chrono::steady_clock::now() + std::chrono::minutes(5);
+  do {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    c.Poll();
+  } while (c.busy() && std::chrono::steady_clock::now() < until);
+  c.Poll();
+}
+
+}  // namespace
+
+TEST(UiController, LargeStationsAreDrawnFromAnOctreeCachedBesideTheProject) {
+  const std::string dir = test::ScratchDir("ui_octree");
+  std::string out;
+  ASSERT_EQ(test::RunStationreg("simulate --out " + dir +
+                                    " --stations 2 --seed 3 --points-per-station 60000 --photos 1 --width 320 "
+                                    "--height 240 --quiet",
+                                &out),
+            0)
+      << out;
+  const std::string project = dir + "/site.stationreg.json";
+  RecordingSink sink;
+  {
+    Controller c(&sink, true);
+    c.SetOctreeMinPoints(1);
+    OpenAndWait(c, project);
+    ASSERT_EQ(sink.octrees.size(), 2u);
+    EXPECT_EQ(sink.clouds.size(), 2u);  // then the planes, through ShowStation
+    for (size_t k = 0; k < 2; ++k)
+      EXPECT_EQ(sink.octree_points[k], c.session()->project().stations[sink.octrees[k]].cloud.size());
+    bool built = false;
+    for (const auto& e : c.model().log()) built = built || e.text.find("the view's octree of") != std::string::npos;
+    EXPECT_TRUE(built);
+  }
+  size_t cached = 0;
+  for (const auto& e : std::filesystem::recursive_directory_iterator(project + ".cache"))
+    cached += e.path().string().size() > 12 && e.path().string().rfind(".view.octree") == e.path().string().size() - 12;
+  EXPECT_EQ(cached, 2u);
+  // Opened again: each octree comes from the cache, before its station is loaded, and is not built again.
+  {
+    Controller c(&sink, true);
+    c.SetOctreeMinPoints(1);
+    OpenAndWait(c, project);
+    EXPECT_EQ(sink.octrees.size(), 2u);
+    for (const auto& e : c.model().log()) EXPECT_EQ(e.text.find("the view's octree of"), std::string::npos) << e.text;
+  }
+  // Below the threshold: from memory.
+  {
+    Controller c(&sink, true);
+    c.SetOctreeMinPoints(0);
+    OpenAndWait(c, project);
+    EXPECT_TRUE(sink.octrees.empty());
+    EXPECT_EQ(sink.clouds.size(), 2u);
+  }
 }
