@@ -389,6 +389,10 @@ void App::Frame() {
   if (busy) glfwPollEvents();
   else glfwWaitEventsTimeout(0.25);
   controller_.Poll();
+  if (const std::string e = scene_.TakeOctreeError(); !e.empty())
+    controller_.model().Error(e +
+                              "; that node is not drawn, and the cache file is removed so that opening the "
+                              "project again builds it anew");
   if (rescale_pending_) {
     rescale_pending_ = false;
     ApplyUiScale();

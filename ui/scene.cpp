@@ -31,6 +31,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <filesystem>
 #include <map>
 #include <queue>
 #include <thread>
@@ -181,6 +182,7 @@ struct Scene::Impl {
   uint64_t octree_frame = 0;
   bool octree_pending = false;
   Scene::OctreeStats octree_stats;
+  std::string octree_error_told;
 
   bool Moving() const { return interacting || (Clock::now() - last_motion) < std::chrono::milliseconds(250); }
   size_t Total() const {
@@ -519,11 +521,15 @@ struct Scene::Impl {
     size_t uploaded = 0;
     Scene::OctreeStats st;
     st.nodes_wanted = sel.size();
+    size_t wanted_bytes = 0;
     for (const SelectedNode& x : sel) {
       StationActors& s = *owner[x.tree];
+      wanted_bytes += s.octree->nodes()[x.node].count * sizeof(OctreePoint);
       auto it = s.nodes.find(x.node);
       if (it == s.nodes.end()) {
         OctreeLoader::Points pts = loader->Get(s.tree_id, x.node);
+        // Beyond the memory budget, or damaged: the loader will not bring it, so nothing waits for it.
+        if (!pts && (wanted_bytes > loader->budget() || loader->Failed(s.tree_id, x.node))) continue;
         // While the camera moves, a third of the uploads: the frame stays short.
         const size_t upload = moving ? std::max<size_t>(1, upload_budget / 3) : upload_budget;
         if (!pts || (uploaded > 0 && uploaded + pts->size() > upload)) {
@@ -801,6 +807,21 @@ void Scene::SetMemoryBudget(size_t bytes) {
 void Scene::SetUploadBudget(size_t points_per_frame) { impl_->upload_budget = std::max<size_t>(points_per_frame, 1); }
 
 Scene::OctreeStats Scene::octree_stats() const { return impl_->octree_stats; }
+
+std::string Scene::TakeOctreeError() {
+  auto& d = *impl_;
+  if (!d.loader) return "";
+  const std::string e = d.loader->error();
+  if (e.empty() || e == d.octree_error_told) return "";
+  d.octree_error_told = e;
+  // Never trusted again: the file goes, and the next opening builds it anew.
+  for (const auto& [i, s] : d.stations) {
+    if (!s.octree || e.find(s.octree->path()) != 0) continue;
+    std::error_code ec;
+    std::filesystem::remove(s.octree->path(), ec);
+  }
+  return e;
+}
 
 void Scene::SetPlanes(int index, const std::vector<Plane>& planes) {
   auto& d = *impl_;

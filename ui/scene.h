@@ -59,6 +59,8 @@ class Scene {
     size_t resident_bytes = 0;                 // node points held in memory (loader and draw buffers)
   };
   OctreeStats octree_stats() const;
+  // A read error of an octree's node (damaged cache file: the node is not drawn), once; empty otherwise.
+  std::string TakeOctreeError();
   // Replaces the planes drawn for station `index` (e.g. after the operator seeded one), keeping its
   // points; plane styles given before keep their order.
   void SetPlanes(int index, const std::vector<Plane>& planes);

@@ -921,6 +921,11 @@ size_t OctreeLoader::resident_nodes() const {
   return loaded_.size();
 }
 
+bool OctreeLoader::Failed(int tree, int node) const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return failed_.count({tree, node}) > 0;
+}
+
 std::string OctreeLoader::error() const {
   std::lock_guard<std::mutex> lock(mutex_);
   return error_;

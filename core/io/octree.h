@@ -170,6 +170,8 @@ class OctreeLoader {
   bool WaitIdle(double seconds);
   size_t resident_bytes() const;
   size_t resident_nodes() const;
+  // Whether reading the node failed (it is not read again).
+  bool Failed(int tree, int node) const;
   // The first read error (a damaged node), empty when none.
   std::string error() const;
 

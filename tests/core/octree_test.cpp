@@ -353,3 +353,35 @@ TEST(Octree, CancelWritesNothing) {
 
 }  // namespace
 }  // namespace stationreg
+
+namespace stationreg {
+namespace {
+
+TEST(Octree, OfACloudInMemoryKeyedByItsInputs) {
+  const std::string dir = test::ScratchDir("octree_memory");
+  const Cloud c = Room(30000, 9);
+  OctreeBuildStats s;
+  auto a = OpenOrBuildOctree(c, "station S1 inputs A", dir + "/s1.octree", SmallOptions(), nullptr, &s);
+  EXPECT_FALSE(s.reused);
+  EXPECT_EQ(a->points(), c.size());
+  std::vector<int> seen(c.size(), 0);
+  for (size_t i = 0; i < a->nodes().size(); ++i)
+    for (const OctreePoint& p : a->ReadNode(int(i))) {
+      ASSERT_LT(p.index, c.size());
+      ++seen[p.index];
+      EXPECT_EQ(Eigen::Vector3f(p.x, p.y, p.z), c.positions[p.index]);
+    }
+  EXPECT_TRUE(std::all_of(seen.begin(), seen.end(), [](int v) { return v == 1; }));
+  OpenOrBuildOctree(c, "station S1 inputs A", dir + "/s1.octree", SmallOptions(), nullptr, &s);
+  EXPECT_TRUE(s.reused);
+  // Other inputs, or a cloud of another size under the same key: built again.
+  OpenOrBuildOctree(c, "station S1 inputs B", dir + "/s1.octree", SmallOptions(), nullptr, &s);
+  EXPECT_FALSE(s.reused);
+  const Cloud d = Room(20000, 10);
+  auto b = OpenOrBuildOctree(d, "station S1 inputs B", dir + "/s1.octree", SmallOptions(), nullptr, &s);
+  EXPECT_FALSE(s.reused);
+  EXPECT_EQ(b->points(), d.size());
+}
+
+}  // namespace
+}  // namespace stationreg

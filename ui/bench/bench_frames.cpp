@@ -27,6 +27,7 @@
 #include <string>
 #include <vector>
 
+#include <malloc.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -214,6 +215,7 @@ int RunOctree(const std::string& dir, const std::vector<size_t>& sizes, int fram
       WriteRoomPly(ply, n);
       std::printf("# wrote %s in %.1f s\n", ply.c_str(), Ms(t0) / 1000);
     }
+    malloc_trim(0);
     stationreg::OctreeOptions o;
     stationreg::OctreeBuildStats bs;
     {
@@ -249,6 +251,7 @@ int RunOctree(const std::string& dir, const std::vector<size_t>& sizes, int fram
       }
       detail_ms = Ms(t0);
       orbit = Frames(scene, frames, [] {});
+      malloc_trim(0);  // what earlier sizes freed is not counted
       rss = ProcField("/proc/self/status", "VmRSS:");
       if (have_reg) {
         reg.Start();
@@ -284,6 +287,7 @@ int RunOctree(const std::string& dir, const std::vector<size_t>& sizes, int fram
         scene.Orbit(1.0);
         scene.Render(true);  // the subsample's buffers
         mo = Frames(scene, frames, [] {});
+        malloc_trim(0);
         mrss = ProcField("/proc/self/status", "VmRSS:");
         if (have_reg) {
           reg.Start();
