@@ -205,6 +205,10 @@ int RunOctree(const std::string& dir, const std::vector<size_t>& sizes, int fram
   if (!have_reg) std::printf("no background registration (stationreg binary not found at '%s')\n", stationreg.c_str());
   std::printf("view %dx%d, %d orbit frames a run, moving budget %zu points, rest budget %zu, memory budget %zu MB\n",
               width, height, frames, budget, rest_budget, memory_mb);
+  std::printf(
+      "limits: first picture within 2000 ms of opening a cached octree; frames (orbit, and while a registration "
+      "runs) within 100 ms. 'cpu ms' is the process's CPU a frame (the renderer's threads included), the "
+      "figure a shared machine does not inflate\n");
   std::printf("%11s %-9s %9s %9s %10s %10s %9s %8s %8s %10s %10s %8s %9s\n", "points", "view", "build s", "open ms",
               "1st pic ms", "detail ms", "orbit ms", "cpu ms", "max ms", "w/reg ms", "w/reg max", ">100ms", "RSS MB");
   for (size_t n : sizes) {
