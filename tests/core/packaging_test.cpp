@@ -197,12 +197,15 @@ std::string RegistrationSummary(const nlohmann::json& r) {
 }
 
 // Registers the build tree's own sample with the build's executable: the answer an installed copy must give.
+// Without the preparation cache: the build tree's cache may hold what an earlier build of the same version
+// computed, and the installed copy starts with none.
 std::string BuildTreeRegistration(const fs::path& scratch) {
   const fs::path sample = fs::path(STATIONREG_BUILD_DIR) / "sample" / "site.stationreg.json";
   const fs::path result = scratch / "build-tree-result.json";
   std::string out;
   const int rc = Shell(
-      Quote(STATIONREG_BINARY) + " register " + Quote(sample.string()) + " --json " + Quote(result.string()), &out);
+      Quote(STATIONREG_BINARY) + " register " + Quote(sample.string()) + " --no-cache --json " + Quote(result.string()),
+      &out);
   EXPECT_TRUE(rc == 0 || rc == 3) << "exit " << rc << "\n" << out;
   if (!fs::is_regular_file(result)) return {};
   return RegistrationSummary(nlohmann::json::parse(ReadFile(result)));
