@@ -727,7 +727,9 @@ std::vector<SelectedNode> SelectOctreeNodes(const std::vector<OctreeInView>& tre
     heap.pop();
     const OctreeFile& f = *trees[it.tree].octree;
     const OctreeNode& n = f.nodes()[it.node];
-    if (total + n.count > budget_points) continue;  // this subtree does not fit; smaller ones may
+    // This subtree does not fit (smaller ones may); a tree's root is always drawn, a view with nothing
+    // being worse than one a node over the budget.
+    if (it.node != 0 && total + n.count > budget_points) continue;
     total += n.count;
     out.push_back({it.tree, it.node, it.priority});
     // Spacing of the node's points on screen: its edge over the grid, in pixels.

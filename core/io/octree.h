@@ -137,7 +137,8 @@ struct SelectedNode {
   int tree = 0, node = 0;
   double priority = 0;  // projected radius in pixels (larger first)
 };
-// The nodes to draw, largest on screen first, within `budget_points`: every selected node's parent is
+// The nodes to draw, largest on screen first, within `budget_points` (each tree's root in view always,
+// even when it alone exceeds the budget): every selected node's parent is
 // selected, nodes wholly outside the view are not, and a node is refined (its children considered)
 // only while its point spacing on screen exceeds `spacing_px`. Deterministic (ties: tree, then node).
 std::vector<SelectedNode> SelectOctreeNodes(const std::vector<OctreeInView>& trees, const OctreeCamera& camera,

@@ -270,6 +270,10 @@ TEST(Octree, SelectionWithinBudgetParentsFirstAndCulled) {
     if (budget == 1000000) EXPECT_EQ(total, t->points());  // the whole room is in view
     EXPECT_EQ(SelectOctreeNodes(trees, cam, budget, 0.0).size(), sel.size());
   }
+  // A budget below the root's points: the root alone.
+  const auto tiny = SelectOctreeNodes(trees, cam, 10, 0.0);
+  ASSERT_EQ(tiny.size(), 1u);
+  EXPECT_EQ(tiny[0].node, 0);
   // Farther away, fewer points are needed for the same spacing on screen.
   const auto near = SelectOctreeNodes(trees, LookAt({-15, -12, 8}, {0, 0, 1.5}, 30, 800, 600), 1000000, 1.0);
   const auto far = SelectOctreeNodes(trees, LookAt({-150, -120, 80}, {0, 0, 1.5}, 30, 800, 600), 1000000, 1.0);
