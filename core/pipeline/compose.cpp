@@ -72,6 +72,39 @@ Mat4 Translation(const Vec3& t) {
   return m;
 }
 
+// The reference of a project whose pairs were found automatically and that names none: the station with the
+// most ok links in the largest group of stations the ok pairs join (ties: the earlier station in the file), so
+// that a station listed first which joins few others does not leave the site unregistered. Any other project:
+// its own `reference`, else its first station.
+std::string ReferenceOf(const Project& project, const std::vector<PairResult>& pairs) {
+  if (!project.auto_pairs || !project.reference.empty()) return project.ReferenceId();
+  const int n = static_cast<int>(project.stations.size());
+  std::vector<int> parent(n), links(n, 0);
+  for (int i = 0; i < n; ++i) parent[i] = i;
+  const auto root = [&](int i) {
+    while (parent[i] != i) i = parent[i] = parent[parent[i]];
+    return i;
+  };
+  for (const PairResult& p : pairs) {
+    if (!p.ok) continue;
+    const int t = project.FindStation(p.target), s = project.FindStation(p.source);
+    if (t < 0 || s < 0 || t == s) continue;
+    ++links[t];
+    ++links[s];
+    const int a = root(t), b = root(s);
+    if (a != b) parent[std::max(a, b)] = std::min(a, b);
+  }
+  std::vector<int> size(n, 0);
+  for (int i = 0; i < n; ++i) ++size[root(i)];
+  int best = -1;
+  for (int i = 0; i < n; ++i) {
+    if (best < 0 || size[root(i)] > size[root(best)] ||
+        (size[root(i)] == size[root(best)] && root(i) == root(best) && links[i] > links[best]))
+      best = i;
+  }
+  return best < 0 ? project.ReferenceId() : project.stations[best].id;
+}
+
 }  // namespace
 
 Mat4 FileFromHeld(const Mat4& m, const Vec3& target_shift, const Vec3& source_shift) {
@@ -86,7 +119,7 @@ Mat4 HeldFromFile(const Mat4& m, const Vec3& target_shift, const Vec3& source_sh
 
 void ComposeStations(const Project& project, const PipelineOptions& options, ProjectResult* result) {
   const int n = static_cast<int>(project.stations.size());
-  const std::string ref_id = project.ReferenceId();
+  const std::string ref_id = ReferenceOf(project, result->pairs);
   const int ref = project.FindStation(ref_id);
   if (ref < 0) throw InputError(project.path + ": the reference station '" + ref_id + "' is not in the project");
   result->reference = ref_id;

@@ -188,6 +188,61 @@ TEST(PoseGraph, EachPairsResidualAfterTheAdjustmentIsReported) {
   EXPECT_FALSE(result.pairs[0].adjustment);
 }
 
+// Automatic pairs with no reference named: the reference is the best-linked station of the largest group the
+// links join, not the first station listed when that one joins only one other; a named reference, or a project
+// with listed pairs, keeps its own.
+TEST(PoseGraph, AutomaticPairsTakeTheReferenceFromTheLargestGroupOfLinkedStations) {
+  const std::vector<Mat4> W{Mat4::Identity(),        Pose(10, 0, {4, 0, 0}),  Pose(20, 0, {8, 1, 0}),
+                            Pose(30, 0, {12, 2, 0}), Pose(40, 0, {16, 3, 0}), Pose(-20, 0, {40, 0, 0})};
+  Project project;
+  project.auto_pairs = true;
+  for (const char* id : {"A", "B", "C", "D", "E", "F"}) {
+    Station st;
+    st.id = id;
+    project.stations.push_back(st);
+  }
+  ProjectResult result;
+  // A-F alone; B-C-D-E a chain (C and D have two links each: C comes first).
+  for (auto [t, s] : std::vector<std::pair<int, int>>{{0, 5}, {1, 2}, {2, 3}, {3, 4}}) {
+    PairResult p;
+    p.target = project.stations[t].id;
+    p.source = project.stations[s].id;
+    p.ok = true;
+    p.target_from_source = Edge(W, t, s).target_from_source;
+    result.pairs.push_back(p);
+  }
+  PairResult failed;
+  failed.target = "A";
+  failed.source = "B";
+  failed.ok = false;
+  failed.reason = "no overlap";
+  result.pairs.push_back(failed);
+  ComposeStations(project, PipelineOptions{}, &result);
+  EXPECT_EQ(result.reference, "C");
+  ASSERT_EQ(result.stations.size(), 6u);
+  const auto id = [&](int i) { return project.stations[i].id; };
+  EXPECT_EQ(result.stations[id(2)].status, StationStatus::kReference);
+  for (int i : {1, 3, 4}) {
+    const StationResult& sr = result.stations[id(i)];
+    EXPECT_EQ(sr.status, StationStatus::kRegistered) << i;
+    ASSERT_TRUE(sr.world_from_station) << i;
+    const Mat4 expected = InverseRigid(W[2]) * W[i];
+    EXPECT_LT((*sr.world_from_station - expected).norm(), 1e-6) << i;
+  }
+  for (int i : {0, 5}) EXPECT_EQ(result.stations[id(i)].status, StationStatus::kUnregistered) << i;
+  EXPECT_NE(result.stations["A"].reason.find("A-B failed: no overlap"), std::string::npos)
+      << result.stations["A"].reason;
+
+  // Named reference, or the pairs listed: the project's own.
+  project.reference = "A";
+  ComposeStations(project, PipelineOptions{}, &result);
+  EXPECT_EQ(result.reference, "A");
+  project.reference.clear();
+  project.auto_pairs = false;
+  ComposeStations(project, PipelineOptions{}, &result);
+  EXPECT_EQ(result.reference, "A");
+}
+
 TEST(PoseGraph, StationWithoutPairStaysUnreached) {
   const auto W = TruePoses();
   std::vector<PoseGraphEdge> edges{Edge(W, 0, 1), Edge(W, 1, 2)};
