@@ -946,6 +946,24 @@ std::string FileText(const std::string& path) {
   return s.str();
 }
 
+// A pair large enough that writing its merged cloud takes hundreds of frames' time (about 0.6 s for the
+// 3 million points on the build machine): the script's `quit` comes one frame after `export` starts, and a
+// small site's export can finish within that frame.
+const std::string& LargeSimulatedPair() {
+  static std::string project;
+  if (project.empty()) {
+    const std::string dir = ScratchDir("gui_large_pair");
+    std::string out;
+    const int rc = RunStationreg("simulate --out " + dir +
+                                     " --stations 2 --seed 3 --points-per-station 1500000 "
+                                     "--photos 1 --width 320 --height 240 --quiet",
+                                 &out);
+    if (rc != 0) ADD_FAILURE() << "simulate failed: " << out;
+    project = dir + "/site.stationreg.json";
+  }
+  return project;
+}
+
 }  // namespace
 
 // Quitting while an export or a registration runs (the script's `quit`, as closing the window does:
@@ -969,7 +987,7 @@ TEST(GuiScript, QuitDuringAnExportOrARegistrationLeavesTheEarlierOutputsAndNoTem
                                                "\n"
                                                "quit\n");
     std::string out;
-    const int rc = RunStationreg("gui " + SmallSimulatedSite() + " --width 1024 --height 700 --script " + script, &out);
+    const int rc = RunStationreg("gui " + LargeSimulatedPair() + " --width 1024 --height 700 --script " + script, &out);
     EXPECT_EQ(rc, 0) << out;
     EXPECT_NE(out.find("export " + out_path + " started"), std::string::npos) << out;
     EXPECT_EQ(FileText(out_path), earlier) << name << ": the quit export replaced the earlier file\n" << out;
