@@ -90,6 +90,14 @@ std::vector<uint8_t> NearQueries(const std::vector<Eigen::Vector3f>& cloud, cons
     const uint64_t m = (uint64_t(1) << 21) - 1;
     return ((uint64_t(x) & m) << 42) | ((uint64_t(y) & m) << 21) | (uint64_t(z) & m);
   };
+  // A coordinate's cell: floor(v) as an integer (the same as std::floor below 2^62 in magnitude, clamped beyond,
+  // where only the packed low bits matter and a wrap-around only adds candidates, whose distances are checked).
+  auto cell = [](double v) {
+    constexpr double kMax = 4.611686018427387904e18;  // 2^62
+    if (!(v < kMax && v > -kMax)) return v > 0 ? int64_t(1) << 62 : -(int64_t(1) << 62);
+    const int64_t i = static_cast<int64_t>(v);
+    return i - (v < static_cast<double>(i) ? 1 : 0);
+  };
   // Every cell within one of a query's cell, with that query: a cloud point within the radius of a query lies
   // in one of them. Sorted by (cell, query) into groups of queries per cell.
   std::vector<std::pair<uint64_t, uint32_t>> entries;
@@ -97,9 +105,7 @@ std::vector<uint8_t> NearQueries(const std::vector<Eigen::Vector3f>& cloud, cons
   for (size_t k = 0; k < queries.size(); ++k) {
     const Vec3& q = queries[k];
     if (!q.allFinite()) continue;
-    const int64_t cx = static_cast<int64_t>(std::floor(q.x() * inv)),
-                  cy = static_cast<int64_t>(std::floor(q.y() * inv)),
-                  cz = static_cast<int64_t>(std::floor(q.z() * inv));
+    const int64_t cx = cell(q.x() * inv), cy = cell(q.y() * inv), cz = cell(q.z() * inv);
     for (int dx = -1; dx <= 1; ++dx)
       for (int dy = -1; dy <= 1; ++dy)
         for (int dz = -1; dz <= 1; ++dz)
@@ -126,13 +132,23 @@ std::vector<uint8_t> NearQueries(const std::vector<Eigen::Vector3f>& cloud, cons
   const uint64_t mask = slots - 1;
   std::vector<uint64_t> slot_key(slots, kEmpty);
   std::vector<uint32_t> slot_group(slots, 0);
-  auto hash = [&](uint64_t key) { return (key * 0x9E3779B97F4A7C15ull) >> 17; };
+  auto mix = [](uint64_t key) { return key * 0x9E3779B97F4A7C15ull; };
+  // A bitmap of the cells (by the top bits of the same mix) that stays in cache: most of a large cloud's points
+  // lie in no query's cell and stop at one bit, and the table is probed only for the rest.
+  int filter_bits = 16;
+  while (filter_bits < 23 && (size_t(1) << filter_bits) < 16 * group_key.size()) ++filter_bits;
+  std::vector<uint64_t> filter((size_t(1) << filter_bits) / 64, 0);
+  const int filter_shift = 64 - filter_bits;
   for (size_t g = 0; g < group_key.size(); ++g) {
-    uint64_t h = hash(group_key[g]) & mask;
+    const uint64_t mixed = mix(group_key[g]);
+    uint64_t h = (mixed >> 17) & mask;
     while (slot_key[h] != kEmpty) h = (h + 1) & mask;
     slot_key[h] = group_key[g];
     slot_group[h] = static_cast<uint32_t>(g);
+    const uint64_t f = mixed >> filter_shift;
+    filter[f >> 6] |= uint64_t(1) << (f & 63);
   }
+
   // One pass over the cloud; each chunk marks its own copy, merged by OR (the same in any order).
   const int chunks = std::max(1, std::min(ResolveThreads(threads), 64));
   std::vector<std::vector<uint8_t>> marks(chunks);
@@ -145,10 +161,10 @@ std::vector<uint8_t> NearQueries(const std::vector<Eigen::Vector3f>& cloud, cons
           const Eigen::Vector3f& pf = cloud[i];
           if (!pf.allFinite()) continue;
           const Vec3 p = pf.cast<double>();
-          const uint64_t key =
-              pack(static_cast<int64_t>(std::floor(p.x() * inv)), static_cast<int64_t>(std::floor(p.y() * inv)),
-                   static_cast<int64_t>(std::floor(p.z() * inv)));
-          uint64_t h = hash(key) & mask;
+          const uint64_t key = pack(cell(p.x() * inv), cell(p.y() * inv), cell(p.z() * inv));
+          const uint64_t mixed = mix(key), f = mixed >> filter_shift;
+          if (!(filter[f >> 6] >> (f & 63) & 1)) continue;
+          uint64_t h = (mixed >> 17) & mask;
           while (slot_key[h] != kEmpty && slot_key[h] != key) h = (h + 1) & mask;
           if (slot_key[h] == kEmpty) continue;
           const uint32_t g = slot_group[h];

@@ -127,37 +127,58 @@ const Plane* FindPlane(const std::vector<Plane>& planes, int id) {
 // Source points sampled for the acceptance tests and the whole-cloud fit (a stride, so deterministic).
 constexpr size_t kAcceptanceSample = 20000;
 
-// Fraction of the source's sample points that have a point of the target within `radius` under
-// target_from_source (one streaming pass over the target: no index of a whole station is built for a few
-// thousand questions).
-double NearShare(const Cloud& target, double radius, const Cloud& source, const Mat4& target_from_source, int threads) {
+// The source's sample points (a stride of at most kAcceptanceSample) under target_from_source, appended to *queries.
+void AppendSampleUnder(const Cloud& source, const Mat4& target_from_source, std::vector<Vec3>* queries) {
   const std::vector<size_t> sample = Sample(source.size(), kAcceptanceSample);
   const Mat3 R = target_from_source.topLeftCorner<3, 3>();
   const Vec3 t = target_from_source.topRightCorner<3, 1>();
-  std::vector<Vec3> queries;
-  queries.reserve(sample.size());
-  for (size_t i : sample) queries.push_back(R * source.positions[i].cast<double>() + t);
-  const std::vector<uint8_t> near = NearQueries(target.positions, queries, radius, threads);
-  size_t close = 0;
-  for (uint8_t v : near) close += v;
-  return sample.empty() ? 0.0 : static_cast<double>(close) / sample.size();
+  queries->reserve(queries->size() + sample.size());
+  for (size_t i : sample) queries->push_back(R * source.positions[i].cast<double>() + t);
 }
 
-// Point-to-plane distances of the used plane pairs' source inliers that lie in the overlap (within `radius` of
-// a target point under the result), under the starting estimate and under the result (a sample, for the
-// report).
-void PlaneDistances(const FineResult& fine, const std::vector<Plane>& target_planes,
-                    const std::vector<Plane>& source_planes, const Cloud& target, const Cloud& source,
-                    const Mat4& before, const Mat4& after, double radius, int threads, std::vector<float>* d_before,
-                    std::vector<float>* d_after) {
-  const Mat3 R0 = before.topLeftCorner<3, 3>(), R = after.topLeftCorner<3, 3>();
-  const Vec3 t0 = before.topRightCorner<3, 1>(), t = after.topRightCorner<3, 1>();
+// The share of near[begin, end) that is set (0 for an empty range).
+double ShareSet(const std::vector<uint8_t>& near, size_t begin, size_t end) {
+  size_t close = 0;
+  for (size_t k = begin; k < end; ++k) close += near[k];
+  return end > begin ? static_cast<double>(close) / static_cast<double>(end - begin) : 0.0;
+}
+
+// For each pose, the fraction of the source's sample points that have a point of the target within `radius` under
+// it; all poses' questions are answered by one streaming pass over the target (no index of a whole station is
+// built for a few thousand questions).
+std::vector<double> NearShares(const Cloud& target, double radius, const Cloud& source, const std::vector<Mat4>& poses,
+                               int threads) {
+  std::vector<Vec3> queries;
+  std::vector<size_t> begin;
+  for (const Mat4& pose : poses) {
+    begin.push_back(queries.size());
+    AppendSampleUnder(source, pose, &queries);
+  }
+  begin.push_back(queries.size());
+  const std::vector<uint8_t> near = NearQueries(target.positions, queries, radius, threads);
+  std::vector<double> shares;
+  for (size_t k = 0; k + 1 < begin.size(); ++k) shares.push_back(ShareSet(near, begin[k], begin[k + 1]));
+  return shares;
+}
+
+// The report's point-to-plane distances of the used plane pairs' source inliers that lie in the overlap (within
+// the overlap distance of a target point under the result), under the starting estimate and under the result (a
+// sample). Its questions (`moved`, the sample under the result) are asked of the target together with the
+// overlap share's; `near` holds the answers.
+struct PlaneDistanceSample {
   struct Candidate {
     const Plane* target_plane;
     Vec3 p;
   };
   std::vector<Candidate> candidates;
   std::vector<Vec3> moved;
+};
+PlaneDistanceSample PlaneDistanceQueries(const FineResult& fine, const std::vector<Plane>& target_planes,
+                                         const std::vector<Plane>& source_planes, const Cloud& source,
+                                         const Mat4& after) {
+  const Mat3 R = after.topLeftCorner<3, 3>();
+  const Vec3 t = after.topRightCorner<3, 1>();
+  PlaneDistanceSample out;
   for (const PlanePair& pp : fine.plane_pairs) {
     if (!pp.used) continue;
     const Plane* tp = FindPlane(target_planes, pp.target_plane);
@@ -168,15 +189,21 @@ void PlaneDistances(const FineResult& fine, const std::vector<Plane>& target_pla
       const uint32_t idx = sp->inliers[k];
       if (idx >= source.size()) continue;
       const Vec3 p = source.positions[idx].cast<double>();
-      candidates.push_back({tp, p});
-      moved.push_back(R * p + t);
+      out.candidates.push_back({tp, p});
+      out.moved.push_back(R * p + t);
     }
   }
-  const std::vector<uint8_t> near = NearQueries(target.positions, moved, radius, threads);
-  for (size_t k = 0; k < candidates.size(); ++k) {
+  return out;
+}
+void PlaneDistances(const PlaneDistanceSample& sample, const uint8_t* near, const Mat4& before,
+                    std::vector<float>* d_before, std::vector<float>* d_after) {
+  const Mat3 R0 = before.topLeftCorner<3, 3>();
+  const Vec3 t0 = before.topRightCorner<3, 1>();
+  for (size_t k = 0; k < sample.candidates.size(); ++k) {
     if (!near[k]) continue;
-    d_after->push_back(static_cast<float>(candidates[k].target_plane->SignedDistance(moved[k])));
-    d_before->push_back(static_cast<float>(candidates[k].target_plane->SignedDistance(R0 * candidates[k].p + t0)));
+    const PlaneDistanceSample::Candidate& c = sample.candidates[k];
+    d_after->push_back(static_cast<float>(c.target_plane->SignedDistance(sample.moved[k])));
+    d_before->push_back(static_cast<float>(c.target_plane->SignedDistance(R0 * c.p + t0)));
   }
 }
 
@@ -440,7 +467,8 @@ std::string DescribeIcp(const IcpResult& ic) {
 struct FineTools {
   std::function<IcpResult(const Mat4& start, JobControl* job)> icp;
   std::function<IcpResult(const Mat4& start, JobControl* job)> refine;  // the refinement's ICP
-  std::function<double(const Mat4&)> fit;
+  // The whole-cloud fit measure under each pose (one pass over the target for all of them).
+  std::function<std::vector<double>(const std::vector<Mat4>&)> fit;
   size_t fit_points = 0;  // source points the fit measure counts
 };
 
@@ -545,7 +573,8 @@ FineDecision DecideFine(const FineResult& planes, const StartingEstimate& start,
     std::string why = ic.reason;
     bool take = ic.success;
     if (take) {
-      const double fit_icp = tools.fit(ic.target_from_source), fit_planes = tools.fit(planes.target_from_source);
+      const std::vector<double> fits = tools.fit({ic.target_from_source, planes.target_from_source});
+      const double fit_icp = fits[0], fit_planes = fits[1];
       const double n = static_cast<double>(std::max<size_t>(1, tools.fit_points));
       const double se = std::sqrt(std::max(fit_planes * (1 - fit_planes), 1.0 / n) / n);
       take = fit_icp + 2 * se >= fit_planes;
@@ -578,7 +607,8 @@ FineDecision DecideFine(const FineResult& planes, const StartingEstimate& start,
     doubt = "a direction the planes leave free is not taken from a geometric coarse estimate (good to about its " +
             Fixed(pr.geometry_coarse ? pr.geometry_coarse->voxel_m : 0.0, 3) + " m voxel only)";
   } else {
-    const double fit_fine = tools.fit(planes.target_from_source), fit_start = tools.fit(start.target_from_source);
+    const std::vector<double> fits = tools.fit({planes.target_from_source, start.target_from_source});
+    const double fit_fine = fits[0], fit_start = fits[1];
     if (fit_fine < fit_start) {
       doubt = "the planes' solve fits the whole clouds worse than the coarse estimate it started from (" +
               Fixed(100 * fit_fine, 1) + "% against " + Fixed(100 * fit_start, 1) + "% of " + pr.source + " within " +
@@ -901,8 +931,8 @@ PairResult Session::RegisterPairImpl(const std::string& target, const std::strin
       }
       return PointToPlaneIcp(T.cloud, S.cloud, from, io, j);
     };
-    tools.fit = [&](const Mat4& pose) {
-      return NearShare(T.cloud, options.icp.max_distance_end_m, S.cloud, pose, options.threads);
+    tools.fit = [&](const std::vector<Mat4>& poses) {
+      return NearShares(T.cloud, options.icp.max_distance_end_m, S.cloud, poses, options.threads);
     };
     tools.fit_points = Sample(S.cloud.size(), kAcceptanceSample).size();
     tools.refine = [&](const Mat4& from, JobControl* j) {
@@ -931,7 +961,20 @@ PairResult Session::RegisterPairImpl(const std::string& target, const std::strin
   // other's scanner saw through.
   ReportProgress(job, 0.95, "overlap check");
   const std::string under = std::string("under the ") + (r.fine ? "fine" : "coarse") + " result ";
-  r.overlap = NearShare(T.cloud, options.overlap_distance_m, S.cloud, result_T, options.threads);
+  // The overlap share and the report's plane distances ask the target at the same distance under the result:
+  // one pass over it answers both.
+  PlaneDistanceSample distance_sample;
+  if (r.fine) distance_sample = PlaneDistanceQueries(*r.fine, dt.planes, ds.planes, S.cloud, result_T);
+  std::vector<uint8_t> overlap_near;
+  size_t overlap_queries = 0;
+  {
+    std::vector<Vec3> queries;
+    AppendSampleUnder(S.cloud, result_T, &queries);
+    overlap_queries = queries.size();
+    queries.insert(queries.end(), distance_sample.moved.begin(), distance_sample.moved.end());
+    overlap_near = NearQueries(T.cloud.positions, queries, options.overlap_distance_m, options.threads);
+  }
+  r.overlap = ShareSet(overlap_near, 0, overlap_queries);
   {
     for (int i : {ti, si}) {
       if (!impl_->data[i].range_noise) {
@@ -984,8 +1027,8 @@ PairResult Session::RegisterPairImpl(const std::string& target, const std::strin
 
   // 4. For the report: point-to-plane distances of the used planes' source inliers in the overlap.
   if (r.fine) {
-    PlaneDistances(*r.fine, dt.planes, ds.planes, T.cloud, S.cloud, start.target_from_source, result_T,
-                   options.overlap_distance_m, options.threads, &r.distances_before, &r.distances_after);
+    PlaneDistances(distance_sample, overlap_near.data() + overlap_queries, start.target_from_source,
+                   &r.distances_before, &r.distances_after);
   }
 
   r.ok = true;
