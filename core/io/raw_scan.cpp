@@ -7,6 +7,7 @@
 #include <cerrno>
 #include <charconv>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <cstring>
 #include <exception>
@@ -70,6 +71,38 @@ class Eq1 {
   std::vector<Slot> cache_ = std::vector<Slot>(kSlots);
 };
 
+// A decimal in the writer's plain form ("-12.345": a sign, at most 19 digits with one point, no exponent) whose
+// digits as an integer m and count of decimals k have m <= 2^53 and k <= 22: m and 10^k are exact doubles, so
+// m / 10^k, one correctly rounded division, is the correctly rounded value, the same as std::from_chars gives.
+// Returns the end of the number, or nullptr when the text is in any other form (the caller then asks
+// std::from_chars).
+const char* PlainDecimal(const char* p, const char* e, double* v) {
+  static constexpr double kPow10[23] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,  1e8,  1e9,  1e10, 1e11,
+                                        1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
+  const bool negative = p != e && *p == '-';
+  if (negative) ++p;
+  uint64_t m = 0;
+  int digits = 0, decimals = -1;
+  for (; p != e; ++p) {
+    const unsigned d = static_cast<unsigned>(*p - '0');
+    if (d < 10) {
+      if (++digits > 19) return nullptr;
+      m = m * 10 + d;
+      if (decimals >= 0) ++decimals;
+    } else if (*p == '.' && decimals < 0) {
+      decimals = 0;
+    } else {
+      break;
+    }
+  }
+  if (digits == 0 || decimals == 0 || (p != e && (*p == 'e' || *p == 'E'))) return nullptr;
+  if (decimals < 0) decimals = 0;
+  if (m > (uint64_t{1} << 53) || decimals > 22) return nullptr;
+  const double x = static_cast<double>(m) / kPow10[decimals];
+  *v = negative ? -x : x;
+  return p;
+}
+
 // One part of a block: its rows' points and intensities.
 struct Part {
   std::vector<Eigen::Vector3f> positions;
@@ -97,9 +130,13 @@ class RowParser {
     const char* e = p + line.size();
     for (size_t k = 0; k < want; ++k) {
       if (p == e || *p == '+' || *p == ' ' || *p == '\t') return false;
-      const auto r = std::from_chars(p, e, v[k]);
-      if (r.ec != std::errc()) return false;
-      p = r.ptr;
+      if (const char* q = PlainDecimal(p, e, &v[k])) {
+        p = q;
+      } else {
+        const auto r = std::from_chars(p, e, v[k]);
+        if (r.ec != std::errc()) return false;
+        p = r.ptr;
+      }
       if (k + 1 < want) {
         if (p == e || *p != ',') return false;
         ++p;
@@ -186,26 +223,35 @@ Cloud ReadRawLineScan(const std::string& path, const HybridScanner& scanner) {
   bool header_seen = false;
   bool with_intensity = false;
   size_t line_no = 0;  // lines consumed so far
-  std::string buf;     // the unparsed tail of the previous block, then the next block
+  // The unparsed tail of the previous block, then the next block (not zero-filled: only bytes read are used).
+  std::unique_ptr<char[]> buf;
+  size_t buf_cap = 0, buf_size = 0;
   std::vector<std::unique_ptr<RowParser>> parsers;
   std::vector<Part> parts(threads);
   bool eof = false;
   // A small file is read in one block of its own size (a 16 MiB block is not zero-filled for it).
   const size_t block = std::min(kBlock, std::max<size_t>(file_size + 1, size_t(64) << 10));
   while (!eof) {
-    const size_t keep = buf.size();
-    buf.resize(keep + block);
-    const size_t got = std::fread(buf.data() + keep, 1, block, file.get());
-    buf.resize(keep + got);
+    if (buf_size + block > buf_cap) {
+      // Room for a tail of up to a block; a longer line doubles it.
+      const size_t cap = std::max({buf_size + block, 2 * block, 2 * buf_size});
+      std::unique_ptr<char[]> grown(new char[cap]);
+      if (buf_size > 0) std::memcpy(grown.get(), buf.get(), buf_size);
+      buf = std::move(grown);
+      buf_cap = cap;
+    }
+    const size_t got = std::fread(buf.get() + buf_size, 1, block, file.get());
+    buf_size += got;
+    const std::string_view held(buf.get(), buf_size);
     if (got < block) {
       if (std::ferror(file.get())) throw InputError(path + ": read error");
       eof = true;
     }
     // Whole lines only (at the end of the file, the last line without its '\n' too).
-    size_t end = buf.rfind('\n');
-    end = end == std::string::npos ? 0 : end + 1;
-    if (eof) end = buf.size();
-    std::string_view text(buf.data(), end);
+    size_t end = held.rfind('\n');
+    end = end == std::string_view::npos ? 0 : end + 1;
+    if (eof) end = buf_size;
+    std::string_view text(buf.get(), end);
     // The header: the first line that is neither blank nor a comment.
     while (!header_seen && !text.empty()) {
       const size_t nl = text.find('\n');
@@ -287,7 +333,8 @@ Cloud ReadRawLineScan(const std::string& path, const HybridScanner& scanner) {
     } else if (!text.empty()) {
       line_no += static_cast<size_t>(std::count(text.begin(), text.end(), '\n'));
     }
-    buf.erase(0, end);
+    if (end < buf_size) std::memmove(buf.get(), buf.get() + end, buf_size - end);
+    buf_size -= end;
   }
   if (!header_seen) throw InputError(path + ": empty raw scan (no header 'line,theta1,theta3,r4[,intensity]')");
   c.RemoveNonFinite();

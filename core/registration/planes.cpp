@@ -67,6 +67,13 @@ void Require(bool ok, const std::string& what) {
   if (!ok) throw InputError("plane options: " + what);
 }
 
+// static_cast<int64_t>(std::floor(v)) for the finite v of a cloud's cells (magnitude under 2^62), without a
+// call to floor.
+inline int64_t FloorToInt(double v) {
+  const int64_t i = static_cast<int64_t>(v);
+  return i - (v < static_cast<double>(i) ? 1 : 0);
+}
+
 struct Working {
   std::vector<Eigen::Vector3f> pts;      // voxel centroids
   std::vector<Eigen::Vector3f> normals;  // unoriented unit normals (zero where undefined)
@@ -140,8 +147,11 @@ struct SortBuffers {
 };
 
 // Voxel centroids; voxels are numbered in key order (x, then y, then z). Non-finite points get no
-// voxel.
-Working Subsample(const Cloud& cloud, double voxel, int threads, SortBuffers* buf) {
+// voxel. The full cloud is read in file order, a block at a time: the block's voxel keys in parallel, then
+// each point added to its voxel's sum (a hash of the voxels met so far, numbered as first met), so every
+// voxel's sum runs over its points in increasing order whatever the thread count, and no per-point sort buffer
+// is held; the voxels alone are then sorted by key and renumbered.
+Working Subsample(const Cloud& cloud, double voxel, int threads) {
   Working w;
   const size_t n = cloud.size();
   std::vector<Eigen::Vector3f> finite;
@@ -154,62 +164,90 @@ Working Subsample(const Cloud& cloud, double voxel, int threads, SortBuffers* bu
   if (!all_finite)
     for (const auto& p : cloud.positions)
       if (p.allFinite()) finite.push_back(p);
-  planes_detail::CellKeyer K;
-  K.Init(all_finite ? cloud.positions : finite, voxel);
-  std::vector<uint64_t>& keys = buf->words;
-  keys.resize(n);
   const int chunks = std::max(1, threads);
-  std::vector<uint64_t> chunk_max(chunks, 0);
-  ParallelFor(n, chunks, [&](size_t b, size_t e, int t) {
-    uint64_t mx = 0;
-    for (size_t i = b; i < e; ++i) {
+  // The keyer's grid from the points' coordinate bounds: x -> floor(x / voxel) does not decrease with x, so
+  // the floor of the extreme coordinates bounds every point's cell (the same grid as CellKeyer::Init over every
+  // point, for one floor per axis instead of one per point).
+  planes_detail::CellKeyer K;
+  {
+    const std::vector<Eigen::Vector3f>& pts = all_finite ? cloud.positions : finite;
+    std::vector<Eigen::Vector3f> lo(chunks, Eigen::Vector3f::Constant(std::numeric_limits<float>::infinity())),
+        hi(chunks, Eigen::Vector3f::Constant(-std::numeric_limits<float>::infinity()));
+    ParallelFor(pts.size(), chunks, [&](size_t b, size_t e, int t) {
+      Eigen::Vector3f l = lo[t], h = hi[t];
+      for (size_t i = b; i < e; ++i) {
+        l = l.cwiseMin(pts[i]);
+        h = h.cwiseMax(pts[i]);
+      }
+      lo[t] = l;
+      hi[t] = h;
+    });
+    std::vector<Eigen::Vector3f> corners;
+    if (!pts.empty()) {
+      Eigen::Vector3f l = lo[0], h = hi[0];
+      for (int t = 1; t < chunks; ++t) {
+        l = l.cwiseMin(lo[t]);
+        h = h.cwiseMax(hi[t]);
+      }
+      corners = {l, h};
+    }
+    K.Init(corners, voxel);
+  }
+  std::vector<Eigen::Vector3f>().swap(finite);
+  w.voxel_of_point.assign(n, kNoVoxel);
+  constexpr size_t kKeyBlock = size_t{1} << 18;
+  std::vector<uint64_t> keys(std::min(n, kKeyBlock));
+  CellMap first_met;
+  first_met.Reserve(std::min<size_t>(n, size_t{1} << 16));
+  std::vector<uint64_t> voxel_key;
+  std::vector<Eigen::Vector3d> sum;
+  std::vector<uint32_t> count;
+  uint64_t last_key = 0;
+  uint32_t last_id = kNoVoxel;
+  for (size_t b0 = 0; b0 < n; b0 += kKeyBlock) {
+    const size_t b1 = std::min(n, b0 + kKeyBlock);
+    ParallelFor(b1 - b0, chunks, [&](size_t b, size_t e, int) {
+      for (size_t j = b; j < e; ++j) {
+        const Eigen::Vector3f& p = cloud.positions[b0 + j];
+        if (!all_finite && !p.allFinite()) continue;
+        keys[j] =
+            K.Key(FloorToInt(p.x() * K.inv) - K.x0, FloorToInt(p.y() * K.inv) - K.y0, FloorToInt(p.z() * K.inv) - K.z0);
+      }
+    });
+    for (size_t i = b0; i < b1; ++i) {
       const Eigen::Vector3f& p = cloud.positions[i];
       if (!all_finite && !p.allFinite()) continue;
-      const CellIndex c = K.Cell(p);
-      keys[i] = K.Key(c.x, c.y, c.z);
-      mx = std::max(mx, keys[i]);
+      const uint64_t key = keys[i - b0];
+      if (last_id == kNoVoxel || key != last_key) {
+        bool inserted = false;
+        uint32_t& id = first_met.Insert(key, static_cast<uint32_t>(voxel_key.size()), &inserted);
+        if (inserted) {
+          voxel_key.push_back(key);
+          sum.emplace_back(Eigen::Vector3d::Zero());
+          count.push_back(0);
+        }
+        last_key = key;
+        last_id = id;
+      }
+      sum[last_id] += p.cast<double>();
+      ++count[last_id];
+      w.voxel_of_point[i] = last_id;
     }
-    chunk_max[t] = mx;
-  });
-  // Non-finite points take a key past every voxel's, so they sort last.
-  const uint64_t none = *std::max_element(chunk_max.begin(), chunk_max.end()) + 1;
-  if (!all_finite)
-    for (size_t i = 0; i < n; ++i)
-      if (!cloud.positions[i].allFinite()) keys[i] = none;
-  KeyOrder order(&buf->words, &buf->tmp);
-  order.Sort(all_finite ? none - 1 : none, threads);
-  w.voxel_of_point.assign(n, kNoVoxel);
-  size_t finite_end = n;
-  while (finite_end > 0 && order.Key(finite_end - 1) == none) --finite_end;
-  // Voxels are the runs of equal keys. Each chunk of rows takes the voxels that start in it: a
-  // first pass counts them (numbering), a second sums their points in row order.
-  auto is_start = [&](size_t r) { return r == 0 || order.Key(r) != order.Key(r - 1); };
-  std::vector<size_t> first_voxel(chunks + 1, 0);
-  ParallelFor(finite_end, chunks, [&](size_t b, size_t e, int t) {
-    size_t c = 0;
-    for (size_t r = b; r < e; ++r) c += is_start(r) ? 1 : 0;
-    first_voxel[t + 1] = c;
-  });
-  for (int t = 0; t < chunks; ++t) first_voxel[t + 1] += first_voxel[t];
-  const size_t nv = first_voxel[chunks];
+  }
+  const size_t nv = voxel_key.size();
+  std::vector<std::pair<uint64_t, uint32_t>> by_key(nv);
+  for (size_t v = 0; v < nv; ++v) by_key[v] = {voxel_key[v], static_cast<uint32_t>(v)};
+  planes_detail::RadixSortPairs(&by_key);
+  std::vector<uint32_t> rank(nv);
   w.pts.resize(nv);
-  ParallelFor(finite_end, chunks, [&](size_t b, size_t e, int t) {
-    size_t v = first_voxel[t];
-    size_t r = b;
-    while (r < e && !is_start(r)) ++r;
-    while (r < e) {
-      Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-      size_t q = r;
-      do {
-        const uint32_t i = order.Item(q);
-        sum += cloud.positions[i].cast<double>();
-        w.voxel_of_point[i] = static_cast<uint32_t>(v);
-        ++q;
-      } while (q < finite_end && !is_start(q));
-      w.pts[v] = (sum / static_cast<double>(q - r)).cast<float>();
-      ++v;
-      r = q;
-    }
+  for (size_t r = 0; r < nv; ++r) {
+    const uint32_t v = by_key[r].second;
+    rank[v] = static_cast<uint32_t>(r);
+    w.pts[r] = (sum[v] / static_cast<double>(count[v])).cast<float>();
+  }
+  ParallelFor(n, chunks, [&](size_t b, size_t e, int) {
+    for (size_t i = b; i < e; ++i)
+      if (w.voxel_of_point[i] != kNoVoxel) w.voxel_of_point[i] = rank[w.voxel_of_point[i]];
   });
   return w;
 }
@@ -763,9 +801,7 @@ std::vector<Plane> ExtractPlanes(const Cloud& cloud, const Eigen::Vector3d& orig
   const int threads = planes_detail::ResolveThreads(options.threads);
   ReportProgress(job, 0.0, "planes: subsampling");
   SortBuffers sort_buffers;
-  Working w = Subsample(cloud, options.voxel_m, threads, &sort_buffers);
-  // The full cloud's sort buffers (16 bytes a point) give way to the working resolution's.
-  sort_buffers = SortBuffers{};
+  Working w = Subsample(cloud, options.voxel_m, threads);
   CheckCancel(job);
   ReportProgress(job, 0.1, "planes: normals");
   EstimateNormals(&w, std::max(options.normal_radius_m, options.voxel_m), threads, &sort_buffers);
@@ -1004,7 +1040,7 @@ Plane GrowPlane(const Cloud& cloud, size_t seed_index, const Eigen::Vector3d& or
   const int threads = planes_detail::ResolveThreads(options.threads);
   ReportProgress(job, 0.0, "plane from seed: subsampling");
   SortBuffers sort_buffers;
-  Working w = Subsample(cloud, options.voxel_m, threads, &sort_buffers);
+  Working w = Subsample(cloud, options.voxel_m, threads);
   CheckCancel(job);
   ReportProgress(job, 0.2, "plane from seed: normals");
   const double radius = std::max(options.normal_radius_m, options.voxel_m);
