@@ -10,6 +10,7 @@
 #include <cstring>
 
 #include "core/common/error.h"
+#include "core/io/file_open.h"
 
 namespace stationreg::e57 {
 namespace {
@@ -91,14 +92,7 @@ uint32_t StoredCrc(const uint8_t* page) {
 }  // namespace
 
 PagedReader::PagedReader(const std::string& path) : path_(path) {
-  fd_ = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd_ < 0) throw InputError(path + ": cannot open (" + std::strerror(errno) + ")");
-  struct stat st {};
-  if (::fstat(fd_, &st) != 0 || !S_ISREG(st.st_mode)) {
-    ::close(fd_);
-    throw InputError(path + ": not a regular file");
-  }
-  size_ = static_cast<uint64_t>(st.st_size);
+  fd_ = io_detail::OpenRegularFile(path, &size_);
   try {
     if (size_ < kPageSize)
       Fail("not an E57 file: " + std::to_string(size_) + " bytes, shorter than one 1024-byte page");

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "core/common/error.h"
+#include "core/io/file_open.h"
 
 namespace stationreg {
 namespace {
@@ -20,20 +21,7 @@ namespace {
 // Positioned reads of a file.
 class File {
  public:
-  explicit File(const std::string& path) : path_(path) {
-    fd_ = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-    if (fd_ < 0) {
-      const int err = errno;
-      throw InputError(path + (err == ENOENT ? std::string(": file not found")
-                                             : ": cannot open (" + std::string(std::strerror(err)) + ")"));
-    }
-    struct stat st;
-    if (::fstat(fd_, &st) != 0 || !S_ISREG(st.st_mode)) {
-      ::close(fd_);
-      throw InputError(path + ": not a regular file");
-    }
-    size_ = uint64_t(st.st_size);
-  }
+  explicit File(const std::string& path) : path_(path) { fd_ = io_detail::OpenRegularFile(path, &size_); }
   ~File() { ::close(fd_); }
   File(const File&) = delete;
   File& operator=(const File&) = delete;

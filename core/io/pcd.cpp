@@ -19,6 +19,7 @@
 #include "core/common/error.h"
 #include "core/common/text.h"
 #include "core/io/cloud_io.h"
+#include "core/io/file_open.h"
 #include "core/io/pcd_detail.h"
 #include "core/io/read_text.h"
 
@@ -90,18 +91,9 @@ using pcd_detail::kLzfInvalid;
 class MappedFile {
  public:
   explicit MappedFile(const std::string& path) {
-    fd_ = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-    if (fd_ < 0) {
-      const int err = errno;
-      throw InputError(path + (err == ENOENT ? std::string(": file not found")
-                                             : ": cannot open (" + std::string(std::strerror(err)) + ")"));
-    }
-    struct stat st;
-    if (::fstat(fd_, &st) != 0 || !S_ISREG(st.st_mode)) {
-      ::close(fd_);
-      throw InputError(path + ": not a regular file");
-    }
-    size_ = size_t(st.st_size);
+    uint64_t size = 0;
+    fd_ = io_detail::OpenRegularFile(path, &size);
+    size_ = static_cast<size_t>(size);
     if (size_ == 0) {
       ::close(fd_);
       throw InputError(path + ": file is empty");

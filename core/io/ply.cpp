@@ -24,9 +24,12 @@
 #include "core/common/text.h"
 #include "core/io/cloud_io.h"
 #include "core/io/cloud_stream.h"
+#include "core/io/file_open.h"
 #include "core/io/scan_files.h"
 
 namespace stationreg {
+static_assert(sizeof(Rgb) == 3, "a cloud's colours are read as packed bytes");
+
 namespace {
 
 // A file opened for reading: its first bytes (enough for the header) in memory, and the whole
@@ -34,18 +37,9 @@ namespace {
 class FileBytes {
  public:
   explicit FileBytes(const std::string& path) : path_(path) {
-    fd_ = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-    if (fd_ < 0) {
-      const int err = errno;
-      throw InputError(path + (err == ENOENT ? std::string(": file not found")
-                                             : ": cannot open (" + std::string(std::strerror(err)) + ")"));
-    }
-    struct stat st;
-    if (::fstat(fd_, &st) != 0 || !S_ISREG(st.st_mode)) {
-      ::close(fd_);
-      throw InputError(path + ": not a regular file");
-    }
-    size_ = static_cast<size_t>(st.st_size);
+    uint64_t size = 0;
+    fd_ = io_detail::OpenRegularFile(path, &size);
+    size_ = static_cast<size_t>(size);
     // The header: read a prefix that grows until it holds "end_header", the whole file or kMaxHeader
     // bytes (a damaged header is not searched for through the whole file).
     size_t want = std::min<size_t>(size_, 64 << 10);
@@ -406,7 +400,7 @@ class RecordDecoder {
       Column(src, count, P[f_.z], pos + 2, 3, [sz](double v) { return static_cast<float>(v - sz); });
     }
     if (f_.color()) {
-      uint8_t* col = c_->colors[0].data() + 3 * first;
+      uint8_t* col = reinterpret_cast<uint8_t*>(c_->colors.data() + first);  // Rgb is three packed bytes
       if (rgb_fast_) {
         const uint8_t* s = src + P[f_.r].offset;
         for (size_t i = 0; i < count; ++i, s += stride, col += 3) {

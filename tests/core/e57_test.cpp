@@ -375,7 +375,7 @@ TEST_F(E57Broken, TruncatedFiles) {
   m = ErrorOf([&] { InspectE57(Write("text.e57", text)); });
   EXPECT_NE(m.find("signature"), std::string::npos) << m;
   m = ErrorOf([&] { InspectE57(dir + "/absent.e57"); });
-  EXPECT_NE(m.find("cannot open"), std::string::npos) << m;
+  EXPECT_NE(m.find("absent.e57: file not found"), std::string::npos) << m;
 }
 
 TEST_F(E57Broken, InvalidSectionHeaders) {
