@@ -66,46 +66,65 @@ std::string PadTo(const std::string& head_before_pad, const std::string& pad_pre
   return s;
 }
 
-class PlyWriter : public Writer {
+// A binary writer whose header (Header(count, length), `length` bytes long once known) is written first
+// with no points and rewritten in place with their count at the end.
+class FixedHeaderWriter : public Writer {
  public:
-  PlyWriter(const std::vector<ExportStation>& stations, bool use_double) : stations_(stations), double_(use_double) {
-    int max_index = 0;
-    for (const auto& s : stations) max_index = std::max(max_index, s.index);
-    ushort_ = max_index > 255;
-  }
+  explicit FixedHeaderWriter(bool use_double) : double_(use_double) {}
   void Begin(std::ofstream& out) override {
     header_length_ = Header(0, 0).size() + 32;
     const std::string h = Header(0, header_length_);
     out.write(h.data(), static_cast<std::streamsize>(h.size()));
   }
+  void Finish(std::ofstream& out, size_t count) override {
+    const std::string h = Header(count, header_length_);
+    if (h.size() != header_length_) throw std::logic_error("merged cloud header length changed");
+    out.seekp(0);
+    out.write(h.data(), static_cast<std::streamsize>(h.size()));
+  }
+
+ protected:
+  virtual std::string Header(size_t count, size_t length) const = 0;
+  // The point's position as the header declares it: three doubles or three floats.
+  void PutPosition(std::string& buf, const OutPoint& p) const {
+    if (double_) {
+      Put(buf, p.x);
+      Put(buf, p.y);
+      Put(buf, p.z);
+    } else {
+      Put(buf, static_cast<float>(p.x));
+      Put(buf, static_cast<float>(p.y));
+      Put(buf, static_cast<float>(p.z));
+    }
+  }
+  bool double_ = false;
+
+ private:
+  size_t header_length_ = 0;
+};
+
+class PlyWriter : public FixedHeaderWriter {
+ public:
+  PlyWriter(const std::vector<ExportStation>& stations, bool use_double)
+      : FixedHeaderWriter(use_double), stations_(stations) {
+    int max_index = 0;
+    for (const auto& s : stations) max_index = std::max(max_index, s.index);
+    ushort_ = max_index > 255;
+  }
   void Write(std::ofstream& out, const std::vector<OutPoint>& pts, int station) override {
     std::string buf;
     buf.reserve(pts.size() * (double_ ? 29 : 17));
     for (const OutPoint& p : pts) {
-      if (double_) {
-        Put(buf, p.x);
-        Put(buf, p.y);
-        Put(buf, p.z);
-      } else {
-        Put(buf, static_cast<float>(p.x));
-        Put(buf, static_cast<float>(p.y));
-        Put(buf, static_cast<float>(p.z));
-      }
+      PutPosition(buf, p);
       buf.append(reinterpret_cast<const char*>(p.rgb.data()), 3);
       if (ushort_) Put(buf, static_cast<uint16_t>(station));
       else Put(buf, static_cast<uint8_t>(station));
     }
     out.write(buf.data(), static_cast<std::streamsize>(buf.size()));
   }
-  void Finish(std::ofstream& out, size_t count) override {
-    const std::string h = Header(count, header_length_);
-    if (h.size() != header_length_) throw std::logic_error("PLY header length changed");
-    out.seekp(0);
-    out.write(h.data(), static_cast<std::streamsize>(h.size()));
-  }
 
  private:
-  std::string Header(size_t count, size_t length) const {
+  std::string Header(size_t count, size_t length) const override {
     std::ostringstream a;
     a << "ply\nformat binary_little_endian 1.0\ncomment StationReg merged cloud, world frame, metres\n";
     // Ids are printable text from the project; escaped again so that no byte can end the comment line.
@@ -118,54 +137,32 @@ class PlyWriter : public Writer {
     return PadTo(a.str(), "comment", b.str(), length);
   }
   const std::vector<ExportStation>& stations_;
-  bool double_ = false, ushort_ = false;
-  size_t header_length_ = 0;
+  bool ushort_ = false;
 };
 
-class PcdWriter : public Writer {
+class PcdWriter : public FixedHeaderWriter {
  public:
-  explicit PcdWriter(bool use_double) : double_(use_double) {}
-  void Begin(std::ofstream& out) override {
-    header_length_ = Header(0, 0).size() + 32;
-    const std::string h = Header(0, header_length_);
-    out.write(h.data(), static_cast<std::streamsize>(h.size()));
-  }
+  explicit PcdWriter(bool use_double) : FixedHeaderWriter(use_double) {}
   void Write(std::ofstream& out, const std::vector<OutPoint>& pts, int station) override {
     std::string buf;
     buf.reserve(pts.size() * (double_ ? 30 : 18));
     for (const OutPoint& p : pts) {
-      if (double_) {
-        Put(buf, p.x);
-        Put(buf, p.y);
-        Put(buf, p.z);
-      } else {
-        Put(buf, static_cast<float>(p.x));
-        Put(buf, static_cast<float>(p.y));
-        Put(buf, static_cast<float>(p.z));
-      }
+      PutPosition(buf, p);
       const uint32_t packed = (uint32_t(p.rgb[0]) << 16) | (uint32_t(p.rgb[1]) << 8) | uint32_t(p.rgb[2]);
       Put(buf, packed);
       Put(buf, static_cast<uint16_t>(station));
     }
     out.write(buf.data(), static_cast<std::streamsize>(buf.size()));
   }
-  void Finish(std::ofstream& out, size_t count) override {
-    const std::string h = Header(count, header_length_);
-    if (h.size() != header_length_) throw std::logic_error("PCD header length changed");
-    out.seekp(0);
-    out.write(h.data(), static_cast<std::streamsize>(h.size()));
-  }
 
  private:
-  std::string Header(size_t count, size_t length) const {
+  std::string Header(size_t count, size_t length) const override {
     std::ostringstream b;
     b << "VERSION 0.7\nFIELDS x y z rgb station\nSIZE " << (double_ ? "8 8 8" : "4 4 4")
       << " 4 2\nTYPE F F F F U\nCOUNT 1 1 1 1 1\nWIDTH " << count << "\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS "
       << count << "\nDATA binary\n";
     return PadTo("", "# .PCD v0.7 - Point Cloud Data file format (StationReg merged cloud)", b.str(), length);
   }
-  bool double_ = false;
-  size_t header_length_ = 0;
 };
 
 class XyzWriter : public Writer {
