@@ -57,15 +57,15 @@ Ptr<vtkMatrix4x4> ToVtk(const Mat4& m) {
   return v;
 }
 
-// A cloud as one poly-vertex cell: cheap to build for millions of points.
-Ptr<vtkPolyData> PointsPolyData(const std::vector<Eigen::Vector3f>& pos, const std::vector<uint32_t>* subset) {
-  const vtkIdType n = subset ? vtkIdType(subset->size()) : vtkIdType(pos.size());
+// n points as one poly-vertex cell, cheap to build for millions of points; position(i) gives the i-th.
+template <typename PositionOf>
+Ptr<vtkPolyData> VertexPolyData(vtkIdType n, PositionOf position) {
   auto pts = New<vtkPoints>();
   pts->SetDataTypeToFloat();
   pts->SetNumberOfPoints(n);
   auto* raw = static_cast<float*>(pts->GetVoidPointer(0));
   for (vtkIdType i = 0; i < n; ++i) {
-    const auto& p = pos[subset ? (*subset)[i] : size_t(i)];
+    const Eigen::Vector3f p = position(i);
     raw[3 * i] = p.x();
     raw[3 * i + 1] = p.y();
     raw[3 * i + 2] = p.z();
@@ -86,6 +86,12 @@ Ptr<vtkPolyData> PointsPolyData(const std::vector<Eigen::Vector3f>& pos, const s
   return pd;
 }
 
+// A cloud's points, or those of `subset`.
+Ptr<vtkPolyData> PointsPolyData(const std::vector<Eigen::Vector3f>& pos, const std::vector<uint32_t>* subset) {
+  const vtkIdType n = subset ? vtkIdType(subset->size()) : vtkIdType(pos.size());
+  return VertexPolyData(n, [&](vtkIdType i) { return pos[subset ? (*subset)[i] : size_t(i)]; });
+}
+
 // A drawn octree node: its points (shared with the loader) and their draw buffers.
 struct NodeActor {
   OctreeLoader::Points points;
@@ -96,30 +102,10 @@ struct NodeActor {
 };
 
 Ptr<vtkPolyData> NodePolyData(const std::vector<OctreePoint>& pts) {
-  const vtkIdType n = vtkIdType(pts.size());
-  auto p = New<vtkPoints>();
-  p->SetDataTypeToFloat();
-  p->SetNumberOfPoints(n);
-  auto* raw = static_cast<float*>(p->GetVoidPointer(0));
-  for (vtkIdType i = 0; i < n; ++i) {
-    raw[3 * i] = pts[i].x;
-    raw[3 * i + 1] = pts[i].y;
-    raw[3 * i + 2] = pts[i].z;
-  }
-  auto offsets = New<vtkIdTypeArray>();
-  offsets->SetNumberOfValues(2);
-  offsets->SetValue(0, 0);
-  offsets->SetValue(1, n);
-  auto conn = New<vtkIdTypeArray>();
-  conn->SetNumberOfValues(n);
-  vtkIdType* c = conn->GetPointer(0);
-  for (vtkIdType i = 0; i < n; ++i) c[i] = i;
-  auto verts = New<vtkCellArray>();
-  verts->SetData(offsets, conn);
-  auto pd = New<vtkPolyData>();
-  pd->SetPoints(p);
-  if (n > 0) pd->SetVerts(verts);
-  return pd;
+  return VertexPolyData(vtkIdType(pts.size()), [&](vtkIdType i) {
+    const OctreePoint& p = pts[size_t(i)];
+    return Eigen::Vector3f(p.x, p.y, p.z);
+  });
 }
 
 struct StationActors {
@@ -255,45 +241,13 @@ struct Scene::Impl {
     a->SetNumberOfComponents(3);
     a->SetNumberOfTuples(vtkIdType(n));
     unsigned char* out = a->GetPointer(0);
+    const bool planes_needed = s.own_mode.value_or(mode) == ColourMode::kPlane && s.override_colours.empty();
+    static const uint8_t kGrey[3] = {128, 128, 128};
     for (size_t k = 0; k < n; ++k) {
       const size_t i = subset ? (*subset)[k] : k;
-      unsigned char* o = out + 3 * k;
-      if (!s.override_colours.empty()) {
-        const auto& c = s.override_colours[i];
-        o[0] = c[0];
-        o[1] = c[1];
-        o[2] = c[2];
-        continue;
-      }
-      switch (s.own_mode.value_or(mode)) {
-        case ColourMode::kPhoto:
-          o[0] = s.photo[i][0];
-          o[1] = s.photo[i][1];
-          o[2] = s.photo[i][2];
-          break;
-        case ColourMode::kStation:
-          o[0] = s.station_colour[0];
-          o[1] = s.station_colour[1];
-          o[2] = s.station_colour[2];
-          break;
-        case ColourMode::kIntensity: {
-          const uint8_t g = s.intensity.empty() ? 150 : s.intensity[i];
-          o[0] = o[1] = o[2] = g;
-          break;
-        }
-        case ColourMode::kPlane: {
-          const int p = s.plane_of_point[i];
-          if (p < 0) {
-            o[0] = o[1] = o[2] = 90;
-          } else {
-            const auto c = PaletteColour(s.planes[p].id);
-            o[0] = c[0];
-            o[1] = c[1];
-            o[2] = c[2];
-          }
-          break;
-        }
-      }
+      const uint8_t* photo = i < s.photo.size() ? s.photo[i].data() : kGrey;
+      const uint8_t intens = s.intensity.empty() ? 150 : s.intensity[i];
+      PointColour(s, i, photo, intens, planes_needed ? s.plane_of_point[i] : -1, out + 3 * k);
     }
     return a;
   }
