@@ -506,6 +506,17 @@ std::string CloudOctreeKey(const std::string& inputs_key, const OctreeOptions& o
          options.KeyText() + "\n";
 }
 
+namespace {
+// What opening a valid cached octree did: nothing built.
+OctreeBuildStats ReusedStats(const OctreeFile& t) {
+  OctreeBuildStats s;
+  s.reused = true;
+  s.points = t.points();
+  s.nodes = t.nodes().size();
+  return s;
+}
+}  // namespace
+
 std::shared_ptr<OctreeFile> OpenOrBuildOctree(const Cloud& cloud, const std::string& inputs_key,
                                               const std::string& octree_path, const OctreeOptions& options,
                                               JobControl* job, OctreeBuildStats* stats) {
@@ -513,12 +524,7 @@ std::shared_ptr<OctreeFile> OpenOrBuildOctree(const Cloud& cloud, const std::str
   const std::string key = CloudOctreeKey(inputs_key, options);
   std::string why;
   if (auto t = OctreeFile::Open(octree_path, key, &why); t && t->points() == cloud.size()) {
-    if (stats) {
-      *stats = OctreeBuildStats();
-      stats->reused = true;
-      stats->points = t->points();
-      stats->nodes = t->nodes().size();
-    }
+    if (stats) *stats = ReusedStats(*t);
     return t;
   }
   OctreeBuildStats local;
@@ -652,12 +658,7 @@ std::shared_ptr<OctreeFile> OpenOrBuildOctree(const std::string& cloud_path, con
   const std::string key = OctreeKey(cloud_path, options);
   std::string why;
   if (auto t = OctreeFile::Open(octree_path, key, &why)) {
-    if (stats) {
-      *stats = OctreeBuildStats();
-      stats->reused = true;
-      stats->points = t->points();
-      stats->nodes = t->nodes().size();
-    }
+    if (stats) *stats = ReusedStats(*t);
     return t;
   }
   OctreeBuildStats local;
