@@ -817,22 +817,48 @@ class BufferedOut {
   std::vector<char> buf_;
 };
 
+// A PLY file's header and where its vertices are: the vertex element, its x/y/z (and other) fields and,
+// when every element before it has fixed-size records, the byte offset of its first record.
+struct VertexLayout {
+  Header header;
+  int vertex_el = -1;
+  Fields fields;
+  bool fixed = false;  // the vertex records and every element's before them have a fixed size
+  size_t offset = 0;   // with `fixed`: the first vertex record's byte offset
+};
+
+VertexLayout FindVertices(const std::string& path, const FileBytes& file) {
+  if (file.size() == 0) throw InputError(path + ": file is empty");
+  VertexLayout l;
+  l.header = ParseHeader(path, file.data(), file.available());
+  const Header& h = l.header;
+  for (size_t i = 0; i < h.elements.size(); ++i) {
+    if (h.elements[i].name == "vertex") {
+      l.vertex_el = static_cast<int>(i);
+      break;
+    }
+  }
+  if (l.vertex_el < 0) throw InputError(path + ": PLY file has no 'vertex' element");
+  l.fields = FindFields(h.elements[l.vertex_el]);
+  if (l.fields.x < 0 || l.fields.y < 0 || l.fields.z < 0)
+    throw InputError(path + ": PLY vertices have no x, y and z properties");
+  l.fixed = h.elements[l.vertex_el].fixed;
+  l.offset = h.data_offset;
+  for (int i = 0; i < l.vertex_el && l.fixed; ++i) {
+    l.fixed = h.elements[i].fixed;
+    l.offset += h.elements[i].count * size_t(h.elements[i].stride);
+  }
+  return l;
+}
+
 }  // namespace
 
 Cloud ReadPly(const std::string& path) {
   FileBytes file(path);
-  if (file.size() == 0) throw InputError(path + ": file is empty");
-  const Header h = ParseHeader(path, file.data(), file.available());
-  int vertex_el = -1;
-  for (size_t i = 0; i < h.elements.size(); ++i) {
-    if (h.elements[i].name == "vertex") {
-      vertex_el = static_cast<int>(i);
-      break;
-    }
-  }
-  if (vertex_el < 0) throw InputError(path + ": PLY file has no 'vertex' element");
-  const Fields f = FindFields(h.elements[vertex_el]);
-  if (f.x < 0 || f.y < 0 || f.z < 0) throw InputError(path + ": PLY vertices have no x, y and z properties");
+  const VertexLayout l = FindVertices(path, file);
+  const Header& h = l.header;
+  const int vertex_el = l.vertex_el;
+  const Fields& f = l.fields;
   if (h.encoding != Encoding::kAscii) {
     CheckBinaryClaims(path, h.elements, vertex_el, h.data_offset, file.size() - h.data_offset);
   }
@@ -842,14 +868,9 @@ Cloud ReadPly(const std::string& path) {
     c = ReadAscii(path, h, file.data(), file.size(), vertex_el);
   } else {
     // Fixed-size records after fixed-size elements: stream them from the file.
-    bool fixed = h.elements[vertex_el].fixed;
-    size_t offset = h.data_offset;
-    for (int i = 0; i < vertex_el && fixed; ++i) {
-      fixed = h.elements[i].fixed;
-      offset += h.elements[i].count * size_t(h.elements[i].stride);
-    }
+    const size_t offset = l.offset;
     const Element& v = h.elements[vertex_el];
-    if (fixed && offset <= file.size()) {
+    if (l.fixed && offset <= file.size()) {
       const size_t stride = std::max(1, v.stride);
       const size_t avail = (file.size() - offset) / stride;
       if (v.count > avail) {
@@ -988,25 +1009,12 @@ void ForEachCloudChunk(const std::string& path, size_t chunk_points, const std::
     return;
   }
   FileBytes file(path);
-  if (file.size() == 0) throw InputError(path + ": file is empty");
-  const Header h = ParseHeader(path, file.data(), file.available());
-  int vertex_el = -1;
-  for (size_t i = 0; i < h.elements.size(); ++i) {
-    if (h.elements[i].name == "vertex") {
-      vertex_el = static_cast<int>(i);
-      break;
-    }
-  }
-  if (vertex_el < 0) throw InputError(path + ": PLY file has no 'vertex' element");
-  const Fields f = FindFields(h.elements[vertex_el]);
-  if (f.x < 0 || f.y < 0 || f.z < 0) throw InputError(path + ": PLY vertices have no x, y and z properties");
-  bool fixed = h.encoding != Encoding::kAscii && h.elements[vertex_el].fixed;
-  size_t offset = h.data_offset;
-  for (int i = 0; i < vertex_el && fixed; ++i) {
-    fixed = h.elements[i].fixed;
-    offset += h.elements[i].count * size_t(h.elements[i].stride);
-  }
-  if (!fixed || offset > file.size()) {
+  const VertexLayout l = FindVertices(path, file);
+  const Header& h = l.header;
+  const int vertex_el = l.vertex_el;
+  const Fields& f = l.fields;
+  const size_t offset = l.offset;
+  if (h.encoding == Encoding::kAscii || !l.fixed || offset > file.size()) {
     whole(ReadPly(path));
     return;
   }
