@@ -45,6 +45,20 @@ foreach(module ${STATIONREG_MODULES})
   target_link_libraries(stationreg_core INTERFACE ${target})
 endforeach()
 target_link_libraries(stationreg_io PRIVATE pugixml::pugixml)
+# The core sources' id (cmake/source_id.cmake), read by the preparation cache's keys only.
+file(GLOB_RECURSE core_id_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp ${CMAKE_CURRENT_SOURCE_DIR}/*.h)
+set(core_id_list ${CMAKE_CURRENT_BINARY_DIR}/generated/core_sources.txt)
+set(core_id_header ${CMAKE_CURRENT_BINARY_DIR}/generated/core_source_id.h)
+list(JOIN core_id_sources "\n" core_id_lines)
+file(CONFIGURE OUTPUT ${core_id_list} CONTENT "${core_id_lines}\n")
+add_custom_command(OUTPUT ${core_id_header}
+  COMMAND ${CMAKE_COMMAND} -DLIST=${core_id_list} -DROOT=${PROJECT_SOURCE_DIR} -DOUT=${core_id_header}
+          -P ${PROJECT_SOURCE_DIR}/cmake/source_id.cmake
+  DEPENDS ${core_id_sources} ${core_id_list} ${PROJECT_SOURCE_DIR}/cmake/source_id.cmake
+  COMMENT "Core source id")
+target_sources(stationreg_pipeline PRIVATE ${core_id_header})
+set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/pipeline/station_cache.cpp
+  PROPERTIES INCLUDE_DIRECTORIES ${CMAKE_CURRENT_BINARY_DIR}/generated OBJECT_DEPENDS ${core_id_header})
 # The pose graph's solver (used in core/pipeline/pose_graph.cpp only; no Ceres header in a public one).
 find_package(Ceres REQUIRED)
 target_link_libraries(stationreg_pipeline PRIVATE Ceres::ceres)

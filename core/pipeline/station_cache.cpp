@@ -19,6 +19,8 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "core_source_id.h"
+
 #include "core/common/atomic_file.h"
 #include "core/common/error.h"
 #include "core/common/resources.h"
@@ -414,6 +416,8 @@ std::string StationCache::BaseKey(const Project& project, int index, const Textu
   station.erase("ground_truth");
   std::ostringstream key;
   key << "stationreg " << STATIONREG_VERSION << " station cache base\n";
+  // Another build of the same version (its core code changed) prepares differently.
+  key << "core sources " << STATIONREG_CORE_SOURCE_ID << "\n";
   key << "station " << station.dump() << "\n";
   std::vector<std::string> cams;
   for (const StationImage& im : st.images) cams.push_back(im.camera);
