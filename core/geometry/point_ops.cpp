@@ -157,17 +157,27 @@ std::vector<uint8_t> NearQueries(const std::vector<Eigen::Vector3f>& cloud, cons
       [&](size_t b, size_t e, int c) {
         std::vector<uint8_t>& mine = marks[c];
         mine.assign(queries.size(), 0);
+        // A scan's consecutive points mostly share a cell: the last cell's group is kept (kNoGroup: none).
+        constexpr uint32_t kNoGroup = ~0u;
+        uint64_t last_key = kEmpty;
+        uint32_t last_group = kNoGroup;
         for (size_t i = b; i < e; ++i) {
           const Eigen::Vector3f& pf = cloud[i];
           if (!pf.allFinite()) continue;
           const Vec3 p = pf.cast<double>();
           const uint64_t key = pack(cell(p.x() * inv), cell(p.y() * inv), cell(p.z() * inv));
-          const uint64_t mixed = mix(key), f = mixed >> filter_shift;
-          if (!(filter[f >> 6] >> (f & 63) & 1)) continue;
-          uint64_t h = (mixed >> 17) & mask;
-          while (slot_key[h] != kEmpty && slot_key[h] != key) h = (h + 1) & mask;
-          if (slot_key[h] == kEmpty) continue;
-          const uint32_t g = slot_group[h];
+          if (key != last_key) {
+            last_key = key;
+            last_group = kNoGroup;
+            const uint64_t mixed = mix(key), f = mixed >> filter_shift;
+            if (filter[f >> 6] >> (f & 63) & 1) {
+              uint64_t h = (mixed >> 17) & mask;
+              while (slot_key[h] != kEmpty && slot_key[h] != key) h = (h + 1) & mask;
+              if (slot_key[h] != kEmpty) last_group = slot_group[h];
+            }
+          }
+          if (last_group == kNoGroup) continue;
+          const uint32_t g = last_group;
           for (uint32_t m = start[g]; m < start[g + 1]; ++m) {
             const uint32_t k = members[m];
             if (!mine[k] && (queries[k] - p).squaredNorm() <= r2) mine[k] = 1;

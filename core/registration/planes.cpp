@@ -204,6 +204,12 @@ Working Subsample(const Cloud& cloud, double voxel, int threads) {
   std::vector<uint32_t> count;
   uint64_t last_key = 0;
   uint32_t last_id = kNoVoxel;
+  struct Recent {
+    uint64_t key = 0;
+    uint32_t id = kNoVoxel;
+  };
+  constexpr size_t kRecent = size_t{1} << 14;
+  std::vector<Recent> recent(kRecent);
   for (size_t b0 = 0; b0 < n; b0 += kKeyBlock) {
     const size_t b1 = std::min(n, b0 + kKeyBlock);
     ParallelFor(b1 - b0, chunks, [&](size_t b, size_t e, int) {
@@ -219,15 +225,24 @@ Working Subsample(const Cloud& cloud, double voxel, int threads) {
       if (!all_finite && !p.allFinite()) continue;
       const uint64_t key = keys[i - b0];
       if (last_id == kNoVoxel || key != last_key) {
-        bool inserted = false;
-        uint32_t& id = first_met.Insert(key, static_cast<uint32_t>(voxel_key.size()), &inserted);
-        if (inserted) {
-          voxel_key.push_back(key);
-          sum.emplace_back(Eigen::Vector3d::Zero());
-          count.push_back(0);
+        // The voxels met lately (a scan comes back to them with its next line) answer from a small table
+        // that stays in cache; the others from the map of every voxel met so far.
+        Recent& r = recent[planes_detail::MixHash(key) & (kRecent - 1)];
+        if (r.id != kNoVoxel && r.key == key) {
+          last_id = r.id;
+        } else {
+          bool inserted = false;
+          const uint32_t id = first_met.Insert(key, static_cast<uint32_t>(voxel_key.size()), &inserted);
+          if (inserted) {
+            voxel_key.push_back(key);
+            sum.emplace_back(Eigen::Vector3d::Zero());
+            count.push_back(0);
+          }
+          r.key = key;
+          r.id = id;
+          last_id = id;
         }
         last_key = key;
-        last_id = id;
       }
       sum[last_id] += p.cast<double>();
       ++count[last_id];
