@@ -194,11 +194,10 @@ TextureMaps ColourStation(const Project& project, Station& station, const Textur
   maps.visible_points.assign(n_images, 0);
   std::vector<float> best_score;
   AssignLarge(&best_score, n, -std::numeric_limits<float>::infinity());
-  // Per point only the pixel it falls in is kept between the passes; the projection itself is
-  // computed again for the points inside the image (the same arithmetic, so the same values).
-  std::vector<int32_t> pixel_of;
-  AssignLarge(&pixel_of, n, int32_t(-1));
+  // Each chunk keeps its projected points (projection and index, in index order) between the passes, so a
+  // point is projected once an image; the chunks' buffers are reused from image to image.
   const Chunks chunks(n, threads);
+  std::vector<std::vector<RowPoint>> projected(chunks.count);
   const float tol_abs = static_cast<float>(options.occlusion_abs_m);
   const float tol_rel = static_cast<float>(options.occlusion_rel);
   const int splat = options.splat_radius_px;
@@ -274,13 +273,12 @@ TextureMaps ColourStation(const Project& project, Station& station, const Textur
     ParallelTasks(chunks.count, threads, [&](int ci) {
       std::vector<uint32_t>& hist = row_hist[ci];
       hist.assign(H, 0);
+      std::vector<RowPoint>& mine = projected[ci];
+      mine.clear();
       Projection pr;
       for (size_t i = chunks.begin(ci); i < chunks.end(ci); ++i) {
-        if (!project(i, &pr)) {
-          pixel_of[i] = -1;
-          continue;
-        }
-        pixel_of[i] = pr.pix;
+        if (!project(i, &pr)) continue;
+        mine.push_back(RowPoint{pr, static_cast<uint32_t>(i)});
         ++hist[pr.pix / W];
       }
     });
@@ -304,12 +302,7 @@ TextureMaps ColourStation(const Project& project, Station& station, const Textur
     order.resize(row_begin[H]);
     ParallelTasks(chunks.count, threads, [&](int ci) {
       std::vector<uint32_t>& next = chunk_start[ci];
-      Projection pr;
-      for (size_t i = chunks.begin(ci); i < chunks.end(ci); ++i) {
-        if (pixel_of[i] < 0) continue;
-        project(i, &pr);
-        order[next[pr.pix / W]++] = RowPoint{pr, static_cast<uint32_t>(i)};
-      }
+      for (const RowPoint& rp : projected[ci]) order[next[rp.p.pix / W]++] = rp;
     });
     // Bands of rows holding similar numbers of points, one task each.
     const int bands = std::max(1, std::min(H, threads * 2));
