@@ -190,8 +190,10 @@ class RowParser {
     }
     // No return from the line scanner.
     if (!(v[3] > 0) || !std::isfinite(v[3])) return;
-    const Eigen::Vector3d p = eq1_.Point(static_cast<int>(v[0]), v[1], v[2], v[3]);
-    out->positions.emplace_back(p.cast<float>());
+    // A point beyond single precision is dropped here (as Cloud::RemoveNonFinite would drop it).
+    const Eigen::Vector3f p = eq1_.Point(static_cast<int>(v[0]), v[1], v[2], v[3]).cast<float>();
+    if (!p.allFinite()) return;
+    out->positions.emplace_back(p);
     if (with_intensity_) out->intensity.push_back(static_cast<float>(v[4]));
   }
 
@@ -337,7 +339,6 @@ Cloud ReadRawLineScan(const std::string& path, const HybridScanner& scanner) {
     buf_size -= end;
   }
   if (!header_seen) throw InputError(path + ": empty raw scan (no header 'line,theta1,theta3,r4[,intensity]')");
-  c.RemoveNonFinite();
   return c;
 }
 
