@@ -1,6 +1,11 @@
 #include "ui/controller.h"
 
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
+
 #include <algorithm>
+#include <cerrno>
 #include <cstdarg>
 #include <cstdio>
 #include <filesystem>
@@ -44,6 +49,14 @@ std::string Join(const std::vector<std::string>& v, const std::string& sep) {
   std::string out;
   for (size_t i = 0; i < v.size(); ++i) out += (i ? sep : "") + v[i];
   return out;
+}
+
+// The calling thread's nice value raised by kJobNiceness (at most to 19). Linux keeps a nice value per thread.
+void LowerThisThreadsPriority() {
+  const auto tid = static_cast<id_t>(::syscall(SYS_gettid));
+  errno = 0;
+  const int now = ::getpriority(PRIO_PROCESS, tid);
+  if (errno == 0) ::setpriority(PRIO_PROCESS, tid, std::min(19, now + kJobNiceness));
 }
 
 }  // namespace
@@ -120,6 +133,7 @@ void Controller::StartJob(JobKind kind, const std::string& name, std::function<s
   model_.Info(name + " started");
   JobControl* control = job_.control.get();
   job_.thread = std::thread([this, control, work = std::move(work)]() {
+    LowerThisThreadsPriority();
     try {
       job_.apply = work(*control);
     } catch (const Cancelled&) {

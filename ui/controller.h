@@ -29,6 +29,11 @@ class OctreeFile;
 
 namespace stationreg::ui {
 
+// The window's jobs (loading, registration, export) run this many nice steps below the window's drawing
+// thread: their worker thread and the threads it starts (which inherit its priority), so that a frame finds a
+// core while a job keeps every core busy.
+constexpr int kJobNiceness = 10;
+
 // What the controller asks of the 3D view; the window implements it over its Scene.
 class SceneSink {
  public:

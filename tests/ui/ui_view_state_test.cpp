@@ -2,12 +2,17 @@
 // stations, out-of-order registration), the links table, the export's result and left-out list, label
 // placement, the pair card, and the script command table.
 #include <gtest/gtest.h>
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
 
 #include <chrono>
 #include <cmath>
 #include <filesystem>
+#include <fstream>
 #include <limits>
 #include <set>
+#include <sstream>
 #include <thread>
 
 #include "core/common/error.h"
@@ -539,6 +544,53 @@ void OpenAndWait(Controller& c, const std::string& project) {
 }
 
 }  // namespace
+
+// The nice values of this process's threads (/proc/self/task/*/stat, the 19th field).
+std::set<int> ThreadNiceValues() {
+  std::set<int> out;
+  for (const auto& e : std::filesystem::directory_iterator("/proc/self/task")) {
+    std::ifstream in(e.path() / "stat");
+    std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    const size_t close = text.rfind(')');
+    if (close == std::string::npos) continue;
+    std::istringstream fields(text.substr(close + 1));
+    std::string f;
+    for (int k = 3; k <= 19 && fields >> f; ++k)
+      if (k == 19) out.insert(std::stoi(f));
+  }
+  return out;
+}
+
+// The window's jobs yield to its drawing: while a registration runs, its worker thread's nice value is the
+// window's plus kJobNiceness, and the window's own thread keeps its priority.
+TEST(UiController, JobsRunBelowTheWindowsOwnPriority) {
+  const std::string dir = test::ScratchDir("ui_job_priority");
+  std::string out;
+  ASSERT_EQ(test::RunStationreg("simulate --out " + dir +
+                                    " --stations 2 --seed 3 --points-per-station 60000 --photos 1 --width 320 "
+                                    "--height 240 --quiet",
+                                &out),
+            0)
+      << out;
+  RecordingSink sink;
+  Controller c(&sink, true);
+  OpenAndWait(c, dir + "/site.stationreg.json");
+  const auto tid = static_cast<id_t>(::syscall(SYS_gettid));
+  const int own = ::getpriority(PRIO_PROCESS, tid);
+  const int job = std::min(19, own + kJobNiceness);
+  c.RegisterAll();
+  ASSERT_TRUE(c.busy());
+  std::set<int> seen;
+  const auto until = std::chrono::steady_clock::now() + std::chrono::minutes(5);
+  while (c.busy() && std::chrono::steady_clock::now() < until) {
+    for (int n : ThreadNiceValues()) seen.insert(n);
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    c.Poll();
+  }
+  c.Poll();
+  EXPECT_TRUE(seen.count(job)) << "no thread ran at nice " << job << " during the registration";
+  EXPECT_EQ(::getpriority(PRIO_PROCESS, tid), own);
+}
 
 TEST(UiController, LargeStationsAreDrawnFromAnOctreeCachedBesideTheProject) {
   const std::string dir = test::ScratchDir("ui_octree");

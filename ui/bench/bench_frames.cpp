@@ -38,6 +38,7 @@
 
 #include "core/io/cloud_io.h"
 #include "core/io/octree.h"
+#include "ui/controller.h"
 #include "ui/scene.h"
 
 namespace {
@@ -172,7 +173,9 @@ class BackgroundRegistration {
     stop_ = false;
     thread_ = std::thread([this] {
       while (!stop_) {
-        const std::string cmd = exe_ + " register " + dir_ + "/pair/site.stationreg.json --json " + dir_ +
+        // At the priority the window gives its own jobs (kJobNiceness below its drawing).
+        const std::string cmd = "nice -n " + std::to_string(stationreg::ui::kJobNiceness) + " " + exe_ + " register " +
+                                dir_ + "/pair/site.stationreg.json --json " + dir_ +
                                 "/pair/result.json > /dev/null 2>&1";
         if (std::system(cmd.c_str()) != 0) {
           failed_ = true;
@@ -209,6 +212,9 @@ int RunOctree(const std::string& dir, const std::vector<size_t>& sizes, int fram
       "limits: first picture within 2000 ms of opening a cached octree; frames (orbit, and while a registration "
       "runs) within 100 ms. 'cpu ms' is the process's CPU a frame (the renderer's threads included), the "
       "figure a shared machine does not inflate\n");
+  if (have_reg)
+    std::printf("the background registration runs %d nice steps below the view, as the window's jobs do\n",
+                stationreg::ui::kJobNiceness);
   std::printf("%11s %-9s %9s %9s %10s %10s %9s %8s %8s %10s %10s %8s %9s\n", "points", "view", "build s", "open ms",
               "1st pic ms", "detail ms", "orbit ms", "cpu ms", "max ms", "w/reg ms", "w/reg max", ">100ms", "RSS MB");
   for (size_t n : sizes) {
@@ -324,6 +330,17 @@ int main(int argc, char** argv) {
   bool keep = false;
   std::string stationreg = (std::filesystem::path(argv[0]).parent_path().parent_path() / "stationreg").string();
   for (int i = 1; i < argc; ++i) {
+    if (std::string(argv[i]) == "--help" || std::string(argv[i]) == "-h") {
+      std::printf(
+          "usage: bench_frames [--points N[,N...]] [--frames N] [--budget POINTS] [--width W] [--height H]\n"
+          "                    [--octree DIR [--rest-budget POINTS] [--memory-mb MB] [--compare-max POINTS]\n"
+          "                     [--stationreg PATH] [--keep]]\n"
+          "Frame times of the 3D view under the display in DISPLAY (Xvfb). Without --octree: the in-memory view\n"
+          "with and without its level of detail (default sizes 1M and 10M points). With --octree: clouds\n"
+          "generated in DIR, drawn from their octree beside the in-memory view up to --compare-max points:\n"
+          "first picture, orbit frames, frames while `stationreg register` runs in the background, memory.\n");
+      return 0;
+    }
     if (std::string(argv[i]) == "--keep") {
       keep = true;
       for (int j = i; j + 1 < argc; ++j) argv[j] = argv[j + 1];
