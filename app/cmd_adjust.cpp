@@ -23,7 +23,11 @@ int Run(const std::vector<std::string>& a) {
   const Project project = LoadJobProject(args, args.positional()[0]);
   const PipelineOptions o = JobPipelineOptions(args, project);
   CheckOutputs(ProjectInputFiles(project), {{args.Get("json"), "--json"}});  // before the work
-  const ProjectResult result = AdjustFromFolder(project, args.positional()[1], o, JobCacheDir(args, project));
+  // With automatic pairs, the second round's pairs (from the poses the first round composed) are registered
+  // here, with the preparation cache (their pair files go to its pairs/ and are taken from there next time).
+  Session session(project);
+  UseJobCache(args, session);
+  const ProjectResult result = AdjustFromFolder(project, args.positional()[1], o, JobCacheDir(args, project), &session);
   WriteResultJson(args.Get("json"), result);
   if (!args.Flag("quiet")) {
     int ok = 0;
@@ -38,8 +42,9 @@ int Run(const std::vector<std::string>& a) {
 
 CommandRegistrar reg(
     {"adjust", Usage(),
-     "read a job folder's pair results (DIR/pairs/, then the preparation cache's pairs/), check the loops, adjust the poses and write the result "
-     "JSON (the same result as register)",
+     "read a job folder's pair results (DIR/pairs/, then the preparation cache's pairs/), register the second round "
+     "of automatic pairs (from the composed poses), check the loops, adjust the poses and write the result JSON "
+     "(the same result as register)",
      &Run});
 
 }  // namespace

@@ -168,10 +168,15 @@ int Run(const RegisterArgs& args) {
         std::cerr << "stationreg register: " << id << " unregistered: " << s.reason << "\n";
   } else {
     if (!result.candidates.empty()) {
-      int accepted = 0;
-      for (const CandidateResult& c : result.candidates) accepted += c.accepted;
+      int accepted = 0, second = 0, second_accepted = 0;
+      for (const CandidateResult& c : result.candidates) {
+        accepted += c.accepted;
+        second += c.candidate.round == 2;
+        second_accepted += c.candidate.round == 2 && c.accepted;
+      }
       std::cout << "automatic pairs: " << result.candidates.size() << " candidates, " << accepted
-                << " links accepted\n";
+                << " links accepted (second round from the composed poses: " << second << " candidates, "
+                << second_accepted << " accepted)\n";
       for (const CandidateResult& c : result.candidates) {
         if (c.accepted) continue;
         std::string cues;

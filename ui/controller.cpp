@@ -872,6 +872,9 @@ void Controller::FindPairs() {
         return [this, session, result]() {
           if (session != session_.get()) return;
           Project& p = session->project();
+          // The reference the run took (the best-linked station of the largest linked group when the project
+          // names none) is named, so that the explicit pairs compose as they did, here and in the saved file.
+          if (p.reference.empty()) p.reference = result->reference;
           p.auto_pairs = false;
           p.pairs.clear();
           for (const auto& pr : result->pairs) {

@@ -26,13 +26,14 @@ PairResult Restored(const PairResult& r) {
 
 bool HasFine(const PairResult& r) { return r.FineOk(); }
 
-// The pose graph's input: only ids and the reference's pose (no clouds are copied).
-Project Skeleton(const Project& project, const std::vector<std::optional<Mat4>>& original) {
+// The pose graph's input: only ids and the reference's pose (no clouds are copied), the reference named.
+Project Skeleton(const Project& project, const std::string& ref_id, const std::vector<std::optional<Mat4>>& original) {
   Project p;
   p.path = project.path;
   p.name = project.name;
-  p.reference = project.reference;
-  const int ref = project.FindStation(project.ReferenceId());
+  p.auto_pairs = project.auto_pairs;
+  p.reference = ref_id;
+  const int ref = project.FindStation(ref_id);
   for (size_t i = 0; i < project.stations.size(); ++i) {
     Station s;
     s.id = project.stations[i].id;
@@ -97,15 +98,6 @@ Derivation DerivePoses(const Project& project, const std::vector<Link>& links, c
   const int n = int(project.stations.size());
   Derivation d;
   d.stations.assign(n, DerivedStation{"not registered", "", std::nullopt});
-  const std::string ref_id = project.ReferenceId();
-  const int ref = project.FindStation(ref_id);
-  if (ref < 0) {
-    for (auto& s : d.stations) s.reason = "the reference station '" + ref_id + "' is not in the project";
-    return d;
-  }
-  auto orig = [&](int i) { return i < int(original.size()) && original[i] ? *original[i] : Mat4::Identity(); };
-  const Project skeleton = Skeleton(project, original);
-
   // The fresh links: their latest run is ok.
   bool coarse_only = false;
   for (const auto& l : links) {
@@ -113,6 +105,17 @@ Derivation DerivePoses(const Project& project, const std::vector<Link>& links, c
     d.result.pairs.push_back(Restored(*l.latest));
     coarse_only |= !HasFine(*l.latest);
   }
+  // The reference as `stationreg register` takes it for these links (named, else with automatic pairs the
+  // best-linked station of the largest linked group, else the first station); the stale links below keep it.
+  const std::string ref_id = ReferenceOf(project, d.result.pairs);
+  const int ref = project.FindStation(ref_id);
+  if (ref < 0) {
+    for (auto& s : d.stations) s.reason = "the reference station '" + ref_id + "' is not in the project";
+    return d;
+  }
+  auto orig = [&](int i) { return i < int(original.size()) && original[i] ? *original[i] : Mat4::Identity(); };
+  const Project skeleton = Skeleton(project, ref_id, original);
+  d.result.reference = ref_id;
   PipelineOptions o = options;
   o.stage = coarse_only ? Stage::kCoarse : Stage::kAll;
   try {
@@ -375,7 +378,7 @@ std::vector<std::string> LeftOut(const Project& project, const Derivation& deriv
 ProjectResult ResultInEffect(const Project& project, const std::vector<Link>& links, const Derivation& derivation,
                              bool include_stale) {
   ProjectResult r;
-  r.reference = project.ReferenceId();
+  r.reference = derivation.result.reference.empty() ? project.ReferenceId() : derivation.result.reference;
   for (size_t i = 0; i < project.stations.size() && i < derivation.stations.size(); ++i) {
     const DerivedStation& s = derivation.stations[i];
     StationResult sr;

@@ -145,6 +145,37 @@ std::vector<int> TopK(const std::vector<double>& score, int self, int k) {
   return idx;
 }
 
+// Station b is one of a's k nearest stations (scanner to scanner, under the poses given) among those
+// whose scanners lie within the sum of the two measured ranges (no point of one can be where the other
+// looked otherwise; a range of 0 is unknown and passes).
+struct Neighbour {
+  int a = 0, b = 0;
+  double distance_m = 0;
+};
+std::vector<Neighbour> PoseNeighbours(const std::vector<std::optional<Eigen::Matrix4d>>& poses,
+                                      const std::vector<Eigen::Vector3d>& origins, const std::vector<double>& range,
+                                      int k) {
+  const int n = static_cast<int>(poses.size());
+  std::vector<Neighbour> out;
+  for (int i = 0; i < n; ++i) {
+    const auto& wi = poses[i];
+    if (!wi) continue;
+    std::vector<double> score(n, 0.0), dist(n, 0.0);
+    const Eigen::Vector3d oi = wi->topLeftCorner<3, 3>() * origins[i] + wi->topRightCorner<3, 1>();
+    for (int j = 0; j < n; ++j) {
+      const auto& wj = poses[j];
+      if (j == i || !wj) continue;
+      const Eigen::Vector3d oj = wj->topLeftCorner<3, 3>() * origins[j] + wj->topRightCorner<3, 1>();
+      dist[j] = (oi - oj).norm();
+      const double reach = range[i] + range[j];
+      if (reach > 0 && dist[j] > reach) continue;
+      score[j] = 1.0 / (1.0 + dist[j]);
+    }
+    for (int j : TopK(score, i, k)) out.push_back({i, j, dist[j]});
+  }
+  return out;
+}
+
 }  // namespace
 
 StationSummary SummariseStation(const Station& station, const StationData& data) {
@@ -169,7 +200,7 @@ std::vector<PairCandidate> FindCandidatePairs(const Project& project, const std:
 }
 
 void AutoPairOptions::Check() const {
-  if (photo_candidates < 0 || pose_candidates < 0 || plane_candidates < 0)
+  if (photo_candidates < 0 || pose_candidates < 0 || plane_candidates < 0 || composed_candidates < 0)
     throw InputError("auto pairs: candidates per station must be >= 0");
   if (photo_candidates + pose_candidates + plane_candidates < 1)
     throw InputError("auto pairs: at least one cue must propose candidates");
@@ -248,25 +279,16 @@ std::vector<PairCandidate> FindCandidatePairs(const Project& project, const std:
 
   // --- Starting poses.
   if (options.pose_candidates > 0) {
+    std::vector<std::optional<Eigen::Matrix4d>> poses(n);
+    std::vector<Eigen::Vector3d> origins(n);
     std::vector<double> range(n, 0.0);
-    for (int i = 0; i < n; ++i)
-      if (project.stations[i].world_from_station && summaries[i].prepared) range[i] = summaries[i].range_m;
     for (int i = 0; i < n; ++i) {
-      const auto& wi = project.stations[i].world_from_station;
-      if (!wi) continue;
-      std::vector<double> score(n, 0.0), dist(n, 0.0);
-      for (int j = 0; j < n; ++j) {
-        const auto& wj = project.stations[j].world_from_station;
-        if (j == i || !wj) continue;
-        const Eigen::Vector3d oi = wi->topLeftCorner<3, 3>() * summaries[i].origin + wi->topRightCorner<3, 1>();
-        const Eigen::Vector3d oj = wj->topLeftCorner<3, 3>() * summaries[j].origin + wj->topRightCorner<3, 1>();
-        dist[j] = (oi - oj).norm();
-        const double reach = range[i] + range[j];
-        if (reach > 0 && dist[j] > reach) continue;  // no point of one can be where the other looked
-        score[j] = 1.0 / (1.0 + dist[j]);
-      }
-      for (int j : TopK(score, i, options.pose_candidates)) propose(i, j, "poses " + Fixed(dist[j], 1) + " m", 0);
+      poses[i] = project.stations[i].world_from_station;
+      origins[i] = summaries[i].origin;
+      if (poses[i] && summaries[i].prepared) range[i] = summaries[i].range_m;
     }
+    for (const Neighbour& nb : PoseNeighbours(poses, origins, range, options.pose_candidates))
+      propose(nb.a, nb.b, "poses " + Fixed(nb.distance_m, 1) + " m", 0);
   }
 
   // --- Plane layout.
@@ -284,6 +306,38 @@ std::vector<PairCandidate> FindCandidatePairs(const Project& project, const std:
     }
   }
 
+  std::vector<PairCandidate> out;
+  for (auto& [key, c] : found) out.push_back(std::move(c));
+  return out;
+}
+
+std::vector<PairCandidate> FindComposedCandidates(const Project& project,
+                                                  const std::vector<std::optional<Eigen::Matrix4d>>& world_from_station,
+                                                  const std::vector<Eigen::Vector3d>& origins,
+                                                  const std::vector<double>& ranges_m,
+                                                  const std::set<std::pair<std::string, std::string>>& tried,
+                                                  const AutoPairOptions& options) {
+  options.Check();
+  const int n = static_cast<int>(project.stations.size());
+  if (static_cast<int>(world_from_station.size()) != n || static_cast<int>(origins.size()) != n ||
+      static_cast<int>(ranges_m.size()) != n)
+    throw InputError("auto pairs: one composed pose, scanner origin and range per station is needed");
+  std::map<std::pair<int, int>, PairCandidate> found;
+  if (options.composed_candidates <= 0) return {};
+  for (const Neighbour& nb : PoseNeighbours(world_from_station, origins, ranges_m, options.composed_candidates)) {
+    const int t = std::min(nb.a, nb.b), s = std::max(nb.a, nb.b);
+    const std::string &tid = project.stations[t].id, &sid = project.stations[s].id;
+    if (tried.count({tid, sid}) || tried.count({sid, tid})) continue;
+    PairCandidate& c = found[{t, s}];
+    const std::string cue = "composed poses " + Fixed(nb.distance_m, 1) + " m";
+    if (c.cues.empty()) {
+      c.target = tid;
+      c.source = sid;
+      c.round = 2;
+      c.start = InverseRigid(*world_from_station[t]) * *world_from_station[s];
+      c.cues.push_back(cue);
+    }
+  }
   std::vector<PairCandidate> out;
   for (auto& [key, c] : found) out.push_back(std::move(c));
   return out;

@@ -14,8 +14,16 @@
 // - planes: a pose-free signature of the plane layout (angles between the vertical planes, height
 //   differences between the horizontal ones, area weighted), cosine similarity; each station proposes
 //   its plane_candidates most similar stations.
+// Second round (composed_candidates > 0): once the first round's accepted links have composed the
+// stations' poses, each registered station proposes its composed_candidates nearest registered stations
+// under those poses, by the same test as the starting-pose cue (scanners within the sum of the
+// stations' measured ranges); the pairs the first round did not try are verified by the pairwise
+// registration starting from the relative pose the composed poses give.
 #include <Eigen/Core>
+#include <optional>
+#include <set>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace stationreg {
@@ -28,6 +36,8 @@ struct AutoPairOptions {
   int photo_candidates = 4;  // per station
   int pose_candidates = 4;   // per station
   int plane_candidates = 2;  // per station
+  // Per station in the second round, from the composed poses; 0: no second round.
+  int composed_candidates = 4;
   int vocabulary_words = 256;
   int vocabulary_sample = 20000;  // descriptors the vocabulary is built from (strided over all stations)
   int vocabulary_iterations = 8;  // k-means (Lloyd) iterations
@@ -38,6 +48,11 @@ struct PairCandidate {
   std::string target, source;     // target: the earlier of the two in the project's station order
   double score = 0;               // photo similarity (0 when the photos did not propose it)
   std::vector<std::string> cues;  // what proposed it, e.g. "photos 0.412", "poses 6.2 m", "planes 0.88"
+  // 1: the stations' own cues; 2: the poses the first round's links composed ("composed poses 6.2 m").
+  int round = 1;
+  // Round 2: target_from_source in the file frames as the composed poses give it; the pair's
+  // registration starts from it.
+  std::optional<Eigen::Matrix4d> start;
 };
 
 // What the candidate search needs of one station: a few hundred kilobytes beside a cloud of hundreds of
@@ -59,6 +74,16 @@ StationSummary SummariseStation(const Station& station, const StationData& data)
 // station i's summary. Deterministic.
 std::vector<PairCandidate> FindCandidatePairs(const Project& project, const std::vector<StationSummary>& summaries,
                                               const AutoPairOptions& options);
+// The second round: `world_from_station[i]` station i's composed pose (none: not registered), `origins[i]`
+// and `ranges_m[i]` its scanner position and measured range (StationSummary's; range 0: unknown, any distance
+// passes). Pairs in `tried` (target, source ids as the first round ordered them) are left out. Ordered by
+// (target, source) in the project's station order, each with round 2 and its start. Deterministic.
+std::vector<PairCandidate> FindComposedCandidates(const Project& project,
+                                                  const std::vector<std::optional<Eigen::Matrix4d>>& world_from_station,
+                                                  const std::vector<Eigen::Vector3d>& origins,
+                                                  const std::vector<double>& ranges_m,
+                                                  const std::set<std::pair<std::string, std::string>>& tried,
+                                                  const AutoPairOptions& options);
 // The same from prepared data: `data[i]` station i's data, or nullptr when not prepared.
 std::vector<PairCandidate> FindCandidatePairs(const Project& project, const std::vector<const StationData*>& data,
                                               const AutoPairOptions& options);

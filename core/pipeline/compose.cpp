@@ -72,6 +72,8 @@ Mat4 Translation(const Vec3& t) {
   return m;
 }
 
+}  // namespace
+
 // The reference of a project whose pairs were found automatically and that names none: the station with the
 // most ok links in the largest group of stations the ok pairs join (ties: the earlier station in the file), so
 // that a station listed first which joins few others does not leave the site unregistered. Any other project:
@@ -104,8 +106,6 @@ std::string ReferenceOf(const Project& project, const std::vector<PairResult>& p
   }
   return best < 0 ? project.ReferenceId() : project.stations[best].id;
 }
-
-}  // namespace
 
 Mat4 FileFromHeld(const Mat4& m, const Vec3& target_shift, const Vec3& source_shift) {
   if (target_shift == Vec3::Zero() && source_shift == Vec3::Zero()) return m;

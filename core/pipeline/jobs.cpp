@@ -8,6 +8,7 @@
 #include <map>
 #include <mutex>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <sstream>
 
 #include "core/common/atomic_file.h"
@@ -157,6 +158,10 @@ JobPlan PlanProject(Session& session, const PipelineOptions& options, JobControl
   });
   ReportProgress(job, 0.9, "finding candidate pairs");
   plan.pairs = FindCandidatePairs(project, summaries, options.auto_pairs);
+  for (const StationSummary& su : summaries) {
+    plan.origins.push_back(su.origin);
+    plan.ranges_m.push_back(su.prepared ? su.range_m : 0.0);
+  }
   ReportProgress(job, 1.0, std::to_string(plan.pairs.size()) + " candidate pairs");
   return plan;
 }
@@ -221,6 +226,44 @@ ProjectResult AssembleProject(const Project& project, const PipelineOptions& opt
   return result;
 }
 
+std::vector<PairCandidate> ComposedRoundPairs(const Project& project, const PipelineOptions& options,
+                                              const JobPlan& plan, const ProjectResult& first) {
+  const size_t n = project.stations.size();
+  if (!plan.auto_pairs || options.auto_pairs.composed_candidates <= 0 || plan.origins.size() != n ||
+      plan.ranges_m.size() != n || plan.stations.size() != n)
+    return {};
+  for (size_t i = 0; i < n; ++i)
+    if (plan.stations[i] != project.stations[i].id) return {};  // a plan of the stations in another order
+  std::vector<std::optional<Mat4>> poses(n);
+  for (size_t i = 0; i < n; ++i) {
+    const auto it = first.stations.find(project.stations[i].id);
+    if (it != first.stations.end() && it->second.status != StationStatus::kUnregistered)
+      poses[i] = it->second.world_from_station;
+  }
+  std::set<std::pair<std::string, std::string>> tried;
+  for (const PairCandidate& c : plan.pairs) tried.insert({c.target, c.source});
+  return FindComposedCandidates(project, poses, plan.origins, plan.ranges_m, tried, options.auto_pairs);
+}
+
+ProjectResult AssembleRounds(const Project& project, const PipelineOptions& options, const JobPlan& plan,
+                             std::vector<PairResult> results, const RegisterPairs& register_pairs) {
+  if (!plan.auto_pairs || options.auto_pairs.composed_candidates <= 0 || !register_pairs)
+    return AssembleProject(project, options, plan, std::move(results));
+  ProjectResult first = AssembleProject(project, options, plan, results);
+  JobPlan second = plan;
+  second.pairs = ComposedRoundPairs(project, options, plan, first);
+  if (second.pairs.empty()) return first;
+  std::vector<PairResult> more = register_pairs(second);
+  if (more.size() != second.pairs.size())
+    throw InputError(project.path + ": one result per pair of the second round is needed");
+  JobPlan both = plan;
+  for (size_t k = 0; k < second.pairs.size(); ++k) {
+    both.pairs.push_back(second.pairs[k]);
+    results.push_back(std::move(more[k]));
+  }
+  return AssembleProject(project, options, both, std::move(results));
+}
+
 namespace {
 void MakeJobFolder(const std::string& dir) {
   std::error_code ec;
@@ -254,6 +297,12 @@ void WritePlan(const std::string& dir, const JobPlan& plan) {
     pairs.push_back(pj);
   }
   j["pairs"] = pairs;
+  if (plan.auto_pairs && !plan.origins.empty()) {
+    json origins = json::array();
+    for (const Eigen::Vector3d& o : plan.origins) origins.push_back({o.x(), o.y(), o.z()});
+    j["station_origins"] = origins;
+    j["station_ranges_m"] = plan.ranges_m;
+  }
   const std::string text = j.dump(1) + "\n";
   WriteFileAtomically((fs::path(dir) / "plan.json").string(), [&](std::ostream& out) { out << text; });
   WriteStationList(dir, plan.stations);
@@ -280,6 +329,13 @@ JobPlan ReadPlan(const std::string& dir) {
       if (pj.contains("score")) c.score = pj["score"].get<double>();
       if (pj.contains("cues")) c.cues = pj["cues"].get<std::vector<std::string>>();
       plan.pairs.push_back(c);
+    }
+    if (j.contains("station_origins") && j.contains("station_ranges_m")) {
+      for (const json& o : j.at("station_origins"))
+        plan.origins.emplace_back(o.at(0).get<double>(), o.at(1).get<double>(), o.at(2).get<double>());
+      plan.ranges_m = j.at("station_ranges_m").get<std::vector<double>>();
+      if (plan.origins.size() != plan.stations.size() || plan.ranges_m.size() != plan.stations.size())
+        throw InputError(path + ": station_origins and station_ranges_m need one entry per station");
     }
     return plan;
   } catch (const json::exception& e) {
@@ -363,7 +419,12 @@ std::vector<std::string> PlanInputsDigests(const Project& project, const JobPlan
     return it->second;
   };
   std::vector<std::string> out;
-  for (const PairCandidate& c : plan.pairs) out.push_back(Digest(station(c.target), station(c.source), options));
+  for (const PairCandidate& c : plan.pairs) {
+    if (c.start)
+      out.push_back(
+          Digest(station(c.target) + "composed start " + MatrixText(*c.start) + "\n", station(c.source), options));
+    else out.push_back(Digest(station(c.target), station(c.source), options));
+  }
   return out;
 }
 
@@ -399,7 +460,7 @@ PairResult ReadPairFile(const std::string& path, const std::string& target, cons
 }
 
 ProjectResult AdjustFromFolder(const Project& project, const std::string& dir, const PipelineOptions& options,
-                               const std::string& fallback_dir) {
+                               const std::string& fallback_dir, Session* session) {
   options.Check();
   const JobPlan plan = ReadPlan(dir);
   // The plan must be this project's.
@@ -441,7 +502,9 @@ ProjectResult AdjustFromFolder(const Project& project, const std::string& dir, c
     }
     results.push_back(std::move(r));
   }
-  return AssembleProject(project, options, plan, std::move(results));
+  if (!session) return AssembleProject(project, options, plan, std::move(results));
+  return AssembleRounds(project, options, plan, std::move(results),
+                        [&](const JobPlan& second) { return session->RegisterPlanPairs(second, options); });
 }
 
 }  // namespace stationreg

@@ -11,6 +11,7 @@
 //   DIR/pairs/<name>.json    one pair's result (PairFilePath), a "stationreg-result" with that one pair
 //                            and the digest of its inputs ("inputs", PairInputsDigest)
 // The stations' preparation goes to the preparation cache (station_cache.h).
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -24,6 +25,10 @@ struct JobPlan {
   bool auto_pairs = false;            // pairs proposed by FindCandidatePairs (then each carries its cues)
   std::vector<std::string> stations;  // to prepare, in project order
   std::vector<PairCandidate> pairs;   // to register
+  // Automatic pairs: each station's scanner origin and measured range (StationSummary's; project order),
+  // what the second round's candidates need of it. Empty: no second round.
+  std::vector<Eigen::Vector3d> origins;
+  std::vector<double> ranges_m;
 };
 
 // Prepares what registering the project's pairs with `options` needs of station `index` (the same
@@ -55,6 +60,20 @@ JobPlan PlanProject(Session& session, const PipelineOptions& options, JobControl
 ProjectResult AssembleProject(const Project& project, const PipelineOptions& options, const JobPlan& plan,
                               std::vector<PairResult> results);
 
+// The second round of automatic pairs (auto_pairs.h FindComposedCandidates): `first` is AssembleProject of
+// `plan` (the first round); the candidates its composed poses propose that the plan did not try, each with
+// round 2 and its start. None without automatic pairs, without the plan's origins and ranges, or with
+// auto_pairs.composed_candidates 0.
+std::vector<PairCandidate> ComposedRoundPairs(const Project& project, const PipelineOptions& options,
+                                              const JobPlan& plan, const ProjectResult& first);
+
+// Both rounds: the first round's results (`results[k]` for plan.pairs[k]) assembled, the second round's
+// candidates registered by `register_pairs` (their results in the same order), and the project result of
+// every candidate of both rounds (AssembleProject of the plan with the second round's pairs appended).
+using RegisterPairs = std::function<std::vector<PairResult>(const JobPlan& second_round)>;
+ProjectResult AssembleRounds(const Project& project, const PipelineOptions& options, const JobPlan& plan,
+                             std::vector<PairResult> results, const RegisterPairs& register_pairs);
+
 // Files of the job folder. WritePlan writes plan.json, stations.txt and pairs.txt; WriteStationList
 // stations.txt alone (the stations to prepare before automatic pairs can be planned).
 void WritePlan(const std::string& dir, const JobPlan& plan);
@@ -69,7 +88,8 @@ std::string PairFilePath(const std::string& dir, const std::string& target, cons
 // truth for the evaluation.
 std::string PairInputsDigest(const Project& project, const std::string& target, const std::string& source,
                              const PipelineOptions& options);
-// PairInputsDigest of every pair of the plan (each station's inputs computed once).
+// PairInputsDigest of every pair of the plan (each station's inputs computed once); a pair with a start (the
+// second round) has that start in its digest too.
 std::vector<std::string> PlanInputsDigests(const Project& project, const JobPlan& plan, const PipelineOptions& options);
 void WritePairFile(const std::string& path, const PairResult& result, const std::string& inputs_digest = "");
 // InputError naming the file when it is missing, malformed or for another pair. *inputs_digest (when
@@ -81,8 +101,10 @@ PairResult ReadPairFile(const std::string& path, const std::string& target, cons
 // file is looked for in DIR/pairs/, then in `fallback_dir`/pairs/ (where register-pair writes without
 // --out: the preparation cache's folder) when given. A pair file that is missing, or that was computed
 // from other inputs or options than the project's now, fails that pair with a reason naming the file
-// (the job that should have written it).
+// (the job that should have written it). With automatic pairs the second round follows (AssembleRounds), its
+// pairs registered by `session` (Session::RegisterPlanPairs: with the session's cache, a pair file there that
+// matches is taken and the others are written there); without a session there is no second round.
 ProjectResult AdjustFromFolder(const Project& project, const std::string& dir, const PipelineOptions& options,
-                               const std::string& fallback_dir = "");
+                               const std::string& fallback_dir = "", Session* session = nullptr);
 
 }  // namespace stationreg

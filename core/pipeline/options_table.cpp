@@ -351,6 +351,9 @@ std::vector<Row> BuildTable() {
         "automatic pairs: candidates per station from the starting poses");
   t.Add("auto_pairs.plane_candidates", ap, &AutoPairOptions::plane_candidates,
         "automatic pairs: candidates per station from the plane layout");
+  t.Add("auto_pairs.composed_candidates", ap, &AutoPairOptions::composed_candidates,
+        "automatic pairs: second round, candidates per station from the poses the first round's links composed (0: "
+        "none)");
   t.Add("auto_pairs.vocabulary_words", ap, &AutoPairOptions::vocabulary_words,
         "automatic pairs: visual words of the photo vocabulary");
   t.Add("auto_pairs.vocabulary_sample", ap, &AutoPairOptions::vocabulary_sample,

@@ -33,11 +33,13 @@ STATIONREG_ENUM_NAMES(CoarseMode, {CoarseMode::kAuto, "auto"}, {CoarseMode::kPho
                       {CoarseMode::kPlanes, "planes"}, {CoarseMode::kGeometry, "geometry"});
 // Where a pair's coarse estimate came from (result JSON `coarse_method`): kGiven for stage fine (the
 // stations' world_from_station); kNone when no coarse step gave one.
-// kManual: from point pairs picked by hand (ManualCoarse).
-enum class CoarseMethod { kNone, kPhotos, kPlanes, kGeometry, kGiven, kManual };
+// kManual: from point pairs picked by hand (ManualCoarse). kComposed: from the poses other pairs composed
+// (the second round of automatic pairs, auto_pairs.h).
+enum class CoarseMethod { kNone, kPhotos, kPlanes, kGeometry, kGiven, kManual, kComposed };
 STATIONREG_ENUM_NAMES(CoarseMethod, {CoarseMethod::kNone, "none"}, {CoarseMethod::kPhotos, "photos"},
                       {CoarseMethod::kPlanes, "planes"}, {CoarseMethod::kGeometry, "geometry"},
-                      {CoarseMethod::kGiven, "given"}, {CoarseMethod::kManual, "manual"});
+                      {CoarseMethod::kGiven, "given"}, {CoarseMethod::kManual, "manual"},
+                      {CoarseMethod::kComposed, "composed"});
 // A pair's `status` in the result JSON.
 enum class PairStatus { kOk, kFailed };
 STATIONREG_ENUM_NAMES(PairStatus, {PairStatus::kOk, "ok"}, {PairStatus::kFailed, "failed"});
@@ -253,6 +255,7 @@ struct ManualCoarse {
 Mat4 ManualCoarseEstimate(const ManualCoarse& manual, const FineOptions& fine, double* rmse_m = nullptr);
 
 class StationCache;
+struct JobPlan;
 
 // Holds a project and the data computed for its stations. Thread-safe for distinct stations.
 class Session {
@@ -299,12 +302,25 @@ class Session {
   PairResult RegisterPairFrom(const std::string& target, const std::string& source, const ManualCoarse& manual,
                               const PipelineOptions& options, const PlaneChoices& choices = {},
                               JobControl* job = nullptr);
+  // The same from the relative pose that other pairs composed (target_from_source in the file frames, e.g.
+  // ComposeStations' world_from_station of the two) instead of the coarse step: coarse_method kComposed, then
+  // the fine stage and the acceptance as for any pair.
+  PairResult RegisterPairFromComposed(const std::string& target, const std::string& source,
+                                      const Mat4& target_from_source, const PipelineOptions& options,
+                                      JobControl* job = nullptr);
+  // The pairs of `plan` (jobs.h) as RegisterProject registers them, results in the plan's order: pairs side by
+  // side; with a cache, a matching pair file is taken (ReusePairResults) and the others are written, and the
+  // stations are released after their last pair (ReleaseStations); a pair with a start (the second round of
+  // automatic pairs) starts from it (RegisterPairFromComposed).
+  std::vector<PairResult> RegisterPlanPairs(const JobPlan& plan, const PipelineOptions& options,
+                                            JobControl* job = nullptr);
   // All pairs of the project (independent pairs in parallel), then world_from_station.
   ProjectResult RegisterProject(const PipelineOptions& options, JobControl* job = nullptr);
 
  private:
   PairResult RegisterPairImpl(const std::string& target, const std::string& source, const PipelineOptions& options,
-                              const PlaneChoices& choices, const ManualCoarse* manual, JobControl* job);
+                              const PlaneChoices& choices, const ManualCoarse* manual, const Mat4* composed,
+                              JobControl* job);
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
@@ -335,5 +351,9 @@ std::string MatchesCsv(const ProjectResult& result);
 // global adjustment where the pairs form loops; flags pairs that disagree (ok -> failed) and fills
 // result->stations and result->loops. Called by RegisterProject; public for tools that edit pairs.
 void ComposeStations(const Project& project, const PipelineOptions& options, ProjectResult* result);
+// The station ComposeStations takes as the reference for these pairs: the project's `reference`, else for a
+// project with automatic pairs the station with the most ok pairs in the largest group of stations the ok
+// pairs join (ties: the earlier station in the file), else the first station.
+std::string ReferenceOf(const Project& project, const std::vector<PairResult>& pairs);
 
 }  // namespace stationreg

@@ -580,11 +580,10 @@ std::string ResultToJson(const ProjectResult& result) {
     // Automatic pairs: every candidate pair, what proposed it and whether its registration accepted it.
     json cands = json::array();
     for (const auto& c : result.candidates) {
-      json cj = {{"target", c.candidate.target},
-                 {"source", c.candidate.source},
-                 {"cues", c.candidate.cues},
-                 {"score", c.candidate.score},
-                 {"status", c.accepted ? "accepted" : "rejected"}};
+      json cj = {{"target", c.candidate.target}, {"source", c.candidate.source},
+                 {"cues", c.candidate.cues},     {"score", c.candidate.score},
+                 {"round", c.candidate.round},   {"status", c.accepted ? "accepted" : "rejected"}};
+      if (c.candidate.start) cj["start"] = MatJson(*c.candidate.start);
       if (!c.accepted) cj["reason"] = c.reason;
       cands.push_back(cj);
     }
@@ -684,6 +683,12 @@ ProjectResult ParseResultJson(const std::string& text, const std::string& path) 
       c.candidate.source = rd.Str(rd.Need(cands[i], "source", w), w + ".source");
       if (cands[i].contains("cues")) c.candidate.cues = rd.Strings(cands[i]["cues"], w + ".cues");
       if (cands[i].contains("score")) c.candidate.score = rd.Num(cands[i]["score"], w + ".score");
+      if (cands[i].contains("round")) {
+        const double round = rd.Num(cands[i]["round"], w + ".round");
+        if (round != 1 && round != 2) rd.Fail(w + ".round", "expected 1 or 2");
+        c.candidate.round = static_cast<int>(round);
+      }
+      if (cands[i].contains("start")) c.candidate.start = rd.Matrix(cands[i]["start"], w + ".start");
       const std::string status = rd.Str(rd.Need(cands[i], "status", w), w + ".status");
       if (status != "accepted" && status != "rejected") rd.Fail(w + ".status", "expected \"accepted\" or \"rejected\"");
       c.accepted = status == "accepted";

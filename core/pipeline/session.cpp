@@ -796,17 +796,23 @@ Plane Session::SeedPlane(int index, size_t point_index, const PipelineOptions& o
 
 PairResult Session::RegisterPair(const std::string& target, const std::string& source, const PipelineOptions& options,
                                  const PlaneChoices& choices, JobControl* job) {
-  return RegisterPairImpl(target, source, options, choices, nullptr, job);
+  return RegisterPairImpl(target, source, options, choices, nullptr, nullptr, job);
 }
 
 PairResult Session::RegisterPairFrom(const std::string& target, const std::string& source, const ManualCoarse& manual,
                                      const PipelineOptions& options, const PlaneChoices& choices, JobControl* job) {
-  return RegisterPairImpl(target, source, options, choices, &manual, job);
+  return RegisterPairImpl(target, source, options, choices, &manual, nullptr, job);
+}
+
+PairResult Session::RegisterPairFromComposed(const std::string& target, const std::string& source,
+                                             const Mat4& target_from_source, const PipelineOptions& options,
+                                             JobControl* job) {
+  return RegisterPairImpl(target, source, options, {}, nullptr, &target_from_source, job);
 }
 
 PairResult Session::RegisterPairImpl(const std::string& target, const std::string& source,
                                      const PipelineOptions& options, const PlaneChoices& choices,
-                                     const ManualCoarse* manual, JobControl* job) {
+                                     const ManualCoarse* manual, const Mat4* composed, JobControl* job) {
   options.Check();
   const Project& project = impl_->project;
   const int ti = project.FindStation(target), si = project.FindStation(source);
@@ -820,7 +826,7 @@ PairResult Session::RegisterPairImpl(const std::string& target, const std::strin
   const auto t0 = Clock::now();
   const Station& T = project.stations[ti];
   const Station& S = project.stations[si];
-  const bool from_coarse_step = !manual && options.stage != Stage::kFine;
+  const bool from_coarse_step = !manual && !composed && options.stage != Stage::kFine;
   const bool photos_possible = !T.images.empty() && !S.images.empty();
   const bool want_photos = from_coarse_step && (options.coarse_mode == CoarseMode::kPhotos ||
                                                 (options.coarse_mode == CoarseMode::kAuto && photos_possible));
@@ -861,6 +867,11 @@ PairResult Session::RegisterPairImpl(const std::string& target, const std::strin
                           : "coarse estimate from " + std::to_string(manual->point_pairs.size()) +
                                 " point pairs picked by the operator (residual " + Fixed(rmse, 3) + " m)");
     r.steps.push_back({"coarse: manual", r.notes.back(), true, "the operator's estimate"});
+  } else if (composed) {
+    start.target_from_source = HeldFromFile(*composed, r.target_shift, r.source_shift);
+    start.ok = true;
+    start.method = CoarseMethod::kComposed;
+    r.steps.push_back({"coarse: composed", "the poses the accepted pairs composed", true, "composed"});
   } else if (options.stage == Stage::kFine) {
     start = GivenEstimate(T, S);
     if (start.ok) start.target_from_source = HeldFromFile(start.target_from_source, r.target_shift, r.source_shift);
@@ -1082,16 +1093,14 @@ bool Session::ReleaseStation(int index) {
   return true;
 }
 
-ProjectResult Session::RegisterProject(const PipelineOptions& options, JobControl* job) {
+std::vector<PairResult> Session::RegisterPlanPairs(const JobPlan& plan, const PipelineOptions& options,
+                                                   JobControl* job) {
   options.Check();
   Project& project = impl_->project;
   const int threads = ResolveThreads(options.threads);
   StationCache* cache = impl_->cache.get();
   const bool release = cache && impl_->release_stations;
   const bool reuse = cache && impl_->reuse_pairs;
-  // Listed pairs as they are; automatic pairs from every station's summary (stations side by side; with a
-  // cache each is released once summarised).
-  const JobPlan plan = PlanProject(*this, options, SubJob(job, 0.0, 0.4).get());
   const int m = static_cast<int>(plan.pairs.size());
   std::vector<PairResult> results(m);
   std::vector<int> todo;
@@ -1122,6 +1131,9 @@ ProjectResult Session::RegisterProject(const PipelineOptions& options, JobContro
   std::vector<std::pair<int, int>> edges;
   for (int k : todo) {
     const int t = project.FindStation(plan.pairs[k].target), s = project.FindStation(plan.pairs[k].source);
+    if (t < 0 || s < 0)
+      throw InputError(project.path + ": pair " + plan.pairs[k].target + "-" + plan.pairs[k].source +
+                       " names a station that is not in the project");
     edges.push_back({t, s});
     ++uses[t];
     ++uses[s];
@@ -1132,7 +1144,7 @@ ProjectResult Session::RegisterProject(const PipelineOptions& options, JobContro
     for (int i = 0; i < n; ++i)
       if (uses[i] > 0) involved.push_back(i);
     const PipelineOptions o = InnerThreadOptions(options, static_cast<int>(involved.size()));
-    ProgressHub hub(job, static_cast<int>(involved.size()), 0.4, 0.6);
+    ProgressHub hub(job, static_cast<int>(involved.size()), 0.0, 1.0 / 3);
     ParallelTasks(static_cast<int>(involved.size()), threads, [&](int k) {
       const int i = involved[k];
       const std::string label = "station " + project.stations[i].id;
@@ -1154,14 +1166,15 @@ ProjectResult Session::RegisterProject(const PipelineOptions& options, JobContro
   }
   {
     const PipelineOptions o = InnerThreadOptions(options, static_cast<int>(todo.size()));
-    ProgressHub hub(job, static_cast<int>(todo.size()), release ? 0.4 : 0.6, 1.0);
+    ProgressHub hub(job, static_cast<int>(todo.size()), release ? 0.0 : 1.0 / 3, 1.0);
     std::mutex uses_lock;
     ParallelTasks(static_cast<int>(todo.size()), threads, [&](int e) {
       const int k = todo[e];
       const PairCandidate& c = plan.pairs[k];
       const std::string label = "pair " + c.target + "-" + c.source;
       auto child = hub.Child(e, label);
-      results[k] = RegisterPair(c.target, c.source, o, {}, child.get());
+      results[k] = c.start ? RegisterPairFromComposed(c.target, c.source, *c.start, o, child.get())
+                           : RegisterPair(c.target, c.source, o, {}, child.get());
       if (reuse) {
         try {
           WritePairFile(files[k], results[k], digests[k]);
@@ -1184,7 +1197,19 @@ ProjectResult Session::RegisterProject(const PipelineOptions& options, JobContro
       hub.Done(e, label + (results[k].ok ? " ok" : " failed"));
     });
   }
-  ProjectResult result = AssembleProject(project, options, plan, std::move(results));
+  return results;
+}
+
+ProjectResult Session::RegisterProject(const PipelineOptions& options, JobControl* job) {
+  options.Check();
+  // Listed pairs as they are; automatic pairs from every station's summary (stations side by side; with a
+  // cache each is released once summarised), then the second round from the poses the first one composed.
+  const JobPlan plan = PlanProject(*this, options, SubJob(job, 0.0, 0.4).get());
+  std::vector<PairResult> results = RegisterPlanPairs(plan, options, SubJob(job, 0.4, 0.9).get());
+  ProjectResult result = AssembleRounds(impl_->project, options, plan, std::move(results), [&](const JobPlan& second) {
+    ReportProgress(job, 0.9, std::to_string(second.pairs.size()) + " candidate pairs from the composed poses");
+    return RegisterPlanPairs(second, options, SubJob(job, 0.9, 1.0).get());
+  });
   ReportProgress(job, 1.0, "registration done");
   return result;
 }

@@ -3,6 +3,7 @@
 // beside it the naive way, every pair of the smallest site registered (all-pairs).
 // Run: ninja -C BUILD bench_site && nice BUILD/bench/bench_site [--sizes 10,30,60] [--points N]
 //      [--photos N] [--threads N] [--seed S] [--work DIR] [--no-naive] [--site street|corner]
+//      [--set NAME=VALUE]... (a registration option of `stationreg options`, for every run)
 // (defaults: sizes 10,30,60, 100000 points and 3 photos of 480x360 a station, all cores, seed 11,
 // work folder under the system temporary folder; simulated sites are kept there and reused).
 // Per size it prints:
@@ -44,6 +45,7 @@
 #include "core/common/error.h"
 #include "core/io/project_io.h"
 #include "core/pipeline/jobs.h"
+#include "core/pipeline/options_table.h"
 #include "core/pipeline/pipeline.h"
 #include "core/pipeline/station_cache.h"
 #include "core/sim/simulator.h"
@@ -76,13 +78,18 @@ double PeakMb() {
 // The work of one run, in a process of its own (bench_site --child-run ...): registers `project_path` (or
 // only plans it) with the cache and writes the result and the stats.
 int ChildRun(const std::string& project_path, const std::string& cache_dir, const std::string& result_path, int threads,
-             bool plan_only) {
+             bool plan_only, const std::string& sets) {
   const std::string stats_path = result_path + ".stats";
   try {
     Session s(LoadProject(project_path));
     auto cache = std::make_shared<StationCache>(cache_dir);
     s.UseCache(cache);
     PipelineOptions o;
+    std::stringstream ss(sets);
+    for (std::string set; std::getline(ss, set, '\n');) {
+      const size_t eq = set.find('=');
+      if (eq != std::string::npos) SetOption(&o, set.substr(0, eq), set.substr(eq + 1));
+    }
     o.threads = threads;
     if (plan_only) {
       const JobPlan plan = PlanProject(s, o);
@@ -103,6 +110,8 @@ int ChildRun(const std::string& project_path, const std::string& cache_dir, cons
 
 // Runs ChildRun in a new process image (fork, then exec of this program), so that its peak memory is its own
 // and not the benchmark's (a forked child's resident set starts as the parent's).
+std::string g_sets;  // --set NAME=VALUE, one a line
+
 RunStats RunChild(const std::string& project_path, const std::string& cache_dir, const std::string& result_path,
                   int threads, bool plan_only = false) {
   RunStats st;
@@ -111,7 +120,8 @@ RunStats RunChild(const std::string& project_path, const std::string& cache_dir,
   fflush(stdout);
   const std::string threads_text = std::to_string(threads);
   std::vector<std::string> args{
-      "bench_site", "--child-run", project_path, cache_dir, result_path, threads_text, plan_only ? "plan" : "register"};
+      "bench_site", "--child-run", project_path, cache_dir, result_path, threads_text, plan_only ? "plan" : "register",
+      g_sets};
   std::vector<char*> argv;
   for (std::string& a : args) argv.push_back(a.data());
   argv.push_back(nullptr);
@@ -221,7 +231,8 @@ struct Quality {
   int true_candidates = 0;                 // truly overlapping pairs among the candidates
   int strong_pairs = 0, found_strong = 0;  // pairs with at least kStrong overlap
   int registered = 0, within = 0, stations = 0;
-  std::vector<double> rotation_deg, translation_m;  // per registered station, against the ground truth
+  int second_candidates = 0, second_accepted = 0, second_true = 0;  // the second round (composed poses)
+  std::vector<double> rotation_deg, translation_m;                  // per registered station, against the ground truth
   std::vector<std::string> false_names, off_names;
 };
 
@@ -230,9 +241,15 @@ Quality Evaluate(const Project& project, const ProjectResult& r, const Truth& tr
   q.candidates = r.candidates.empty() ? static_cast<int>(r.pairs.size()) : static_cast<int>(r.candidates.size());
   q.true_pairs = static_cast<int>(truth.size());
   for (const auto& [k, o] : truth) q.strong_pairs += o >= kStrong;
-  for (const CandidateResult& c : r.candidates)
-    q.true_candidates += truth.count(
-        {std::min(c.candidate.target, c.candidate.source), std::max(c.candidate.target, c.candidate.source)});
+  for (const CandidateResult& c : r.candidates) {
+    const int overlapping = static_cast<int>(truth.count(
+        {std::min(c.candidate.target, c.candidate.source), std::max(c.candidate.target, c.candidate.source)}));
+    q.true_candidates += overlapping;
+    if (c.candidate.round != 2) continue;
+    ++q.second_candidates;
+    q.second_accepted += c.accepted;
+    q.second_true += overlapping;
+  }
   for (const PairResult& p : r.pairs) {
     if (!p.ok) continue;
     ++q.accepted;
@@ -292,6 +309,9 @@ void PrintQuality(const char* label, const Quality& q, const RunStats& st) {
   if (q.candidates > 0 && q.true_candidates > 0)
     std::printf("  %-22s overlapping pairs among the candidates: %d (candidate recall %5.1f%%)\n", "",
                 q.true_candidates, q.true_pairs ? 100.0 * q.true_candidates / q.true_pairs : 0.0);
+  if (q.second_candidates > 0)
+    std::printf("  %-22s second round from the composed poses: %d candidates (%d truly overlapping), %d accepted\n", "",
+                q.second_candidates, q.second_true, q.second_accepted);
   std::printf("  %-22s stations registered %d of %d, within 0.05 deg and 1 cm: %d%s%s\n", "", q.registered, q.stations,
               q.within, q.off_names.empty() ? "" : "; off: ", Join(q.off_names).c_str());
   auto median_max = [](std::vector<double> v, double* median, double* max) {
@@ -341,8 +361,8 @@ void PrintTruePairs(const Truth& truth, const std::vector<std::pair<std::string,
 }  // namespace
 
 int main(int argc, char** argv) {
-  if (argc == 7 && std::string(argv[1]) == "--child-run")
-    return ChildRun(argv[2], argv[3], argv[4], std::atoi(argv[5]), std::string(argv[6]) == "plan");
+  if (argc == 8 && std::string(argv[1]) == "--child-run")
+    return ChildRun(argv[2], argv[3], argv[4], std::atoi(argv[5]), std::string(argv[6]) == "plan", argv[7]);
   std::vector<int> sizes{10, 30, 60};
   long points = 100000;
   int photos = 3, threads = 0;
@@ -378,10 +398,22 @@ int main(int argc, char** argv) {
       naive = false;
     } else if (a == "--site") {
       shape = EnumFromString<sim::SiteShape>(next(), "--site");
+    } else if (a == "--set") {
+      const std::string set = next();
+      PipelineOptions check;
+      const size_t eq = set.find('=');
+      try {
+        if (eq == std::string::npos) throw InputError("--set " + set + ": expected NAME=VALUE");
+        SetOption(&check, set.substr(0, eq), set.substr(eq + 1));
+      } catch (const std::exception& e) {
+        std::fprintf(stderr, "bench_site: %s\n", e.what());
+        return 2;
+      }
+      g_sets += set + "\n";
     } else {
       std::fprintf(stderr,
                    "usage: bench_site [--sizes 10,30,60] [--points N] [--photos N] [--threads N] [--seed S] "
-                   "[--work DIR] [--no-naive] [--site street|corner]\n");
+                   "[--work DIR] [--no-naive] [--site street|corner] [--set NAME=VALUE]...\n");
       return 2;
     }
   }
@@ -389,6 +421,7 @@ int main(int argc, char** argv) {
       "bench_site: %s site, %ld points and %d photos (480x360) a station, seed %llu, threads %d (0 = all), work %s\n",
       ToString(shape), points, photos, static_cast<unsigned long long>(seed), threads, work.c_str());
   std::printf("limits: false links 0; stations within 0.05 deg and 1 cm; time close to linear in the stations\n");
+  if (!g_sets.empty()) std::printf("options set: %s", g_sets.c_str());
   const PipelineOptions defaults;
   double first_per_station = 0;
   for (int n : sizes) {

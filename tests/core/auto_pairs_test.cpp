@@ -4,6 +4,9 @@
 // duplicates, and the same for the same input.
 #include <gtest/gtest.h>
 
+#include <optional>
+#include <set>
+
 #include "core/common/error.h"
 #include "core/pipeline/auto_pairs.h"
 #include "core/pipeline/pipeline.h"
@@ -70,6 +73,45 @@ TEST(AutoPairs, AStationWithNoCueIsProposedByNothing) {
   // L0 and L2 are 20 m apart, beyond 8 + 8 m: no candidate at all.
   EXPECT_TRUE(c.empty());
   EXPECT_THROW(FindCandidatePairs(p, {&data[0]}, {}), InputError);
+}
+
+// The second round: the composed poses propose by the same test as the starting poses (nearest stations the
+// two ranges join), a pair the first round tried is left out, an unregistered station proposes nothing, and
+// each candidate carries round 2 and the relative pose it starts from.
+TEST(AutoPairs, ComposedPosesProposeTheUntriedNearStationsWithTheirRelativePose) {
+  const Project p = LineOfStations(5, 8.0, false);  // no starting poses: the first round had only photos, planes
+  std::vector<std::optional<Mat4>> composed(p.stations.size());
+  for (int i = 0; i < 5; ++i) {
+    if (i == 3) continue;  // L3 not registered
+    Mat4 w = Mat4::Identity();
+    w(0, 3) = 10.0 * i;
+    w(1, 3) = 0.5;
+    composed[i] = w;
+  }
+  const std::vector<Eigen::Vector3d> origins(p.stations.size(), Eigen::Vector3d::Zero());
+  std::vector<double> ranges(p.stations.size(), 8.0);
+  ranges[4] = 13.0;  // reaches L2, 20 m away, but L3 between them has no pose
+  AutoPairOptions o;
+  const std::set<std::pair<std::string, std::string>> tried{{"L0", "L1"}};
+  const std::vector<PairCandidate> c = FindComposedCandidates(p, composed, origins, ranges, tried, o);
+  ASSERT_EQ(c.size(), 2u);
+  EXPECT_EQ(c[0].target, "L1");
+  EXPECT_EQ(c[0].source, "L2");
+  EXPECT_EQ(c[1].target, "L2");
+  EXPECT_EQ(c[1].source, "L4");
+  for (const PairCandidate& x : c) {
+    EXPECT_EQ(x.round, 2);
+    ASSERT_TRUE(x.start);
+    ASSERT_EQ(x.cues.size(), 1u);
+  }
+  EXPECT_EQ(c[0].cues[0], "composed poses 10.0 m");
+  EXPECT_NEAR((*c[1].start)(0, 3), 20.0, 1e-12);  // L2_from_L4
+  EXPECT_NEAR((*c[1].start)(1, 3), 0.0, 1e-12);
+  // Deterministic, bounded per station, none without the second round.
+  EXPECT_EQ(FindComposedCandidates(p, composed, origins, ranges, tried, o).size(), c.size());
+  o.composed_candidates = 0;
+  EXPECT_TRUE(FindComposedCandidates(p, composed, origins, ranges, tried, o).empty());
+  EXPECT_THROW(FindComposedCandidates(p, composed, {}, ranges, tried, AutoPairOptions{}), InputError);
 }
 
 }  // namespace

@@ -66,7 +66,10 @@ ProjectResult RunAsJobs(const Project& project, const std::string& cache_dir, co
     const PairResult r = s.RegisterPair(c.target, c.source, o);
     WritePairFile(PairFilePath(job_dir, c.target, c.source), r, PairInputsDigest(project, c.target, c.source, o));
   }
-  return AdjustFromFolder(project, job_dir, o);
+  // adjust registers the second round of automatic pairs in its own session, as the command does.
+  Session s(project);
+  s.UseCache(std::make_shared<StationCache>(cache_dir));
+  return AdjustFromFolder(project, job_dir, o, "", &s);
 }
 
 // World poses against the ground truth, in the reference's frame.
@@ -195,6 +198,61 @@ TEST_F(JobsTest, AutomaticPairsRegisterAShuffledSiteAndTheJobsAgree) {
   }
   // The same through the jobs.
   EXPECT_EQ(Timeless(RunAsJobs(p, dir_ + "/cache3", dir_ + "/jobs3")), Timeless(r));
+}
+
+// With one photo candidate a station and no plane cue, the first round tries only a few pairs; the poses its
+// links compose propose the others that lie within reach, each registered from the composed relative pose
+// (coarse "composed") and as right as any pair; they are listed after the first round's candidates with round
+// 2 and their start, round-trip through the result JSON, and the jobs (adjust running the second round) agree.
+TEST_F(JobsTest, TheSecondRoundRegistersThePairsTheComposedPosesPutTogetherAndTheJobsAgree) {
+  const Project p = Shuffled();
+  PipelineOptions o;
+  o.auto_pairs.photo_candidates = 1;
+  o.auto_pairs.plane_candidates = 0;
+  Session s(p);
+  const ProjectResult r = s.RegisterProject(o);
+  int first = 0, second = 0, second_ok = 0;
+  for (const CandidateResult& c : r.candidates) {
+    if (c.candidate.round == 1) {
+      EXPECT_EQ(second, 0) << "the first round's candidates come first";
+      EXPECT_FALSE(c.candidate.start);
+      ++first;
+      continue;
+    }
+    ASSERT_EQ(c.candidate.round, 2);
+    ++second;
+    second_ok += c.accepted;
+    ASSERT_TRUE(c.candidate.start) << c.candidate.target << "-" << c.candidate.source;
+    ASSERT_EQ(c.candidate.cues.size(), 1u);
+    EXPECT_EQ(c.candidate.cues[0].rfind("composed poses ", 0), 0u) << c.candidate.cues[0];
+    for (const CandidateResult& d : r.candidates)
+      if (d.candidate.round == 1)
+        EXPECT_FALSE(d.candidate.target == c.candidate.target && d.candidate.source == c.candidate.source);
+  }
+  ASSERT_GT(first, 0);
+  EXPECT_GT(second, 0);
+  EXPECT_GT(second_ok, 0);
+  for (const PairResult& pr : r.pairs) {
+    ASSERT_TRUE(pr.evaluation) << pr.target << "-" << pr.source;
+    EXPECT_LT(pr.evaluation->rotation_error_deg, 0.05) << pr.target << "-" << pr.source;
+    EXPECT_LT(pr.evaluation->translation_error_m, 0.01) << pr.target << "-" << pr.source;
+  }
+  int composed = 0;
+  for (const PairResult& pr : r.pairs) composed += pr.coarse_method == CoarseMethod::kComposed;
+  EXPECT_EQ(composed, second_ok);
+  ExpectNearTruth(p, r, 0.05, 0.01);
+  const std::string json_path = dir_ + "/second_round.json";
+  WriteResultJson(json_path, r);
+  const ProjectResult back = ReadResultJson(json_path);
+  ASSERT_EQ(back.candidates.size(), r.candidates.size());
+  for (size_t k = 0; k < r.candidates.size(); ++k) {
+    EXPECT_EQ(back.candidates[k].candidate.round, r.candidates[k].candidate.round);
+    ASSERT_EQ(bool(back.candidates[k].candidate.start), bool(r.candidates[k].candidate.start));
+    if (r.candidates[k].candidate.start)
+      EXPECT_LT((*back.candidates[k].candidate.start - *r.candidates[k].candidate.start).norm(), 1e-9);
+  }
+  EXPECT_EQ(Timeless(RunAsJobs(p, dir_ + "/cache5", dir_ + "/jobs5", o)), Timeless(r));
+  EXPECT_EQ(static_cast<int>(ReadPlan(dir_ + "/jobs5").pairs.size()), first);
 }
 
 TEST_F(JobsTest, AStationOfAnotherSiteJoinsNothingAndIsNamedWithItsBestCandidate) {

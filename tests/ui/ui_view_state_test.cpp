@@ -178,6 +178,53 @@ TEST(UiLinks, ACoarseOnlyLinkMakesItsStationsCoarseAndALoopIsMeasured) {
   ASSERT_EQ(d.result.loops.size(), 1u);
 }
 
+// Automatic pairs with no named reference: the window composes from the station `stationreg register` takes
+// (pipeline ReferenceOf: the best-linked station of the largest linked group), not the first one, which here
+// joins only one other; a named reference stays the reference.
+TEST(UiLinks, AutomaticPairsComposeFromTheReferenceTheCommandLineTakes) {
+  Project p = Chain();
+  Station s4;
+  s4.id = "S4";
+  p.stations.push_back(s4);
+  p.auto_pairs = true;
+  Model m;
+  m.SetProject(p);
+  m.PushStep(Step("S1", "S2", true, Shift(1)));
+  m.PushStep(Step("S2", "S3", true, Shift(1)));
+  m.PushStep(Step("S2", "S4", true, Shift(2)));
+  m.PushStep(Step("S3", "S4", true, Shift(1)));
+  const auto links = Links(m, p);
+  ASSERT_EQ(links.size(), 4u);
+  Derivation d = Derive(m, p);
+  std::vector<PairResult> pairs;
+  for (const auto& l : links) pairs.push_back(*l.latest);
+  ASSERT_EQ(ReferenceOf(p, pairs), "S2");
+  EXPECT_EQ(d.result.reference, "S2");
+  EXPECT_EQ(d.stations[0].status, "fine");
+  EXPECT_EQ(d.stations[1].status, "reference");
+  EXPECT_NEAR(X(d.stations[0].world_from_station), -1.0, 1e-9);  // S1 seen from S2
+  EXPECT_NEAR(X(d.stations[1].world_from_station), 0.0, 1e-9);
+  EXPECT_NEAR(X(d.stations[3].world_from_station), 2.0, 1e-9);
+  const ProjectResult exported = ResultInEffect(p, links, d, false);
+  EXPECT_EQ(exported.reference, "S2");
+  EXPECT_EQ(exported.stations.at("S2").status, StationStatus::kReference);
+  const LinkGraph g = BuildLinkGraph(p, LinkRows(links, d), d, {});
+  EXPECT_EQ(g.nodes[1].status, "reference");
+  EXPECT_EQ(g.nodes[0].status, "fine");
+
+  p.reference = "S1";
+  d = Derive(m, p);
+  EXPECT_EQ(d.result.reference, "S1");
+  EXPECT_EQ(d.stations[0].status, "reference");
+  EXPECT_NEAR(X(d.stations[1].world_from_station), 1.0, 1e-9);
+  // Listed pairs keep the first station.
+  p.reference.clear();
+  p.auto_pairs = false;
+  p.pairs = {{"S1", "S2"}, {"S2", "S3"}, {"S2", "S4"}, {"S3", "S4"}};
+  d = Derive(m, p);
+  EXPECT_EQ(d.stations[0].status, "reference");
+}
+
 TEST(UiViewState, LabelsThatWouldCollideMoveOrAreLeftOut) {
   std::vector<LabelRequest> want = {{100, 100, 60, 16}, {100, 100, 60, 16}, {5, 5, 400, 16}};
   const auto placed = PlaceLabels(want, 300, 200);
