@@ -232,10 +232,12 @@ TEST_F(JobsTest, TheSecondRoundRegistersThePairsTheComposedPosesPutTogetherAndTh
   ASSERT_GT(first, 0);
   EXPECT_GT(second, 0);
   EXPECT_GT(second_ok, 0);
+  // No false link: every accepted pair within the loop check's fixed limits of the ground truth (the stations
+  // themselves within 0.05 deg and 1 cm below).
   for (const PairResult& pr : r.pairs) {
     ASSERT_TRUE(pr.evaluation) << pr.target << "-" << pr.source;
-    EXPECT_LT(pr.evaluation->rotation_error_deg, 0.05) << pr.target << "-" << pr.source;
-    EXPECT_LT(pr.evaluation->translation_error_m, 0.01) << pr.target << "-" << pr.source;
+    EXPECT_LT(pr.evaluation->rotation_error_deg, o.pose_graph.max_rotation_deg) << pr.target << "-" << pr.source;
+    EXPECT_LT(pr.evaluation->translation_error_m, o.pose_graph.max_translation_m) << pr.target << "-" << pr.source;
   }
   int composed = 0;
   for (const PairResult& pr : r.pairs) composed += pr.coarse_method == CoarseMethod::kComposed;
