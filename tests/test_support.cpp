@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <map>
 
 namespace stationreg::test {
 namespace {
@@ -58,6 +59,27 @@ int RunStationreg(const std::string& args, std::string* output) {
   const int status = ::pclose(pipe);
   if (output) *output = out;
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+const std::string& SimulatedSite(const SimulatedSiteSpec& spec) {
+  static std::map<std::string, std::string> projects;
+  const std::string args = " --stations " + std::to_string(spec.stations) + " --seed " + std::to_string(spec.seed) +
+                           " --points-per-station " + std::to_string(spec.points_per_station) + " --photos " +
+                           std::to_string(spec.photos) + " --width " + std::to_string(spec.width) + " --height " +
+                           std::to_string(spec.height);
+  std::string& project = projects[args];
+  if (project.empty()) {
+    // A short folder name: the window's tests show the project's path on screen.
+    const std::string dir = ScratchDir("site" + std::to_string(projects.size()));
+    std::string out;
+    if (RunStationreg("simulate --out " + dir + args + " --quiet", &out) != 0) {
+      ADD_FAILURE() << "simulate" << args << " failed: " << out;
+      static const std::string none;
+      return none;
+    }
+    project = dir + "/site.stationreg.json";
+  }
+  return project;
 }
 
 }  // namespace stationreg::test

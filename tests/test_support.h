@@ -13,6 +13,20 @@ std::string SharedData(const std::string& sub);
 // stores stdout+stderr in *output.
 int RunStationreg(const std::string& args, std::string* output = nullptr);
 
+// What `stationreg simulate` is asked for: the stations, the simulator's seed, the points a station and the
+// photos a station with their size.
+struct SimulatedSiteSpec {
+  int stations = 2;
+  int seed = 3;
+  int points_per_station = 150000;
+  int photos = 3;
+  int width = 640;
+  int height = 480;
+};
+// The project file of the simulated site `spec` asks for, simulated once per test process (in a scratch
+// folder of its own) and reused; a failing simulation fails the test that asked and returns "".
+const std::string& SimulatedSite(const SimulatedSiteSpec& spec);
+
 }  // namespace stationreg::test
 
 // Skips the test with a message when the shared data folder `sub` is absent.

@@ -30,6 +30,8 @@ namespace fs = std::filesystem;
 using stationreg::test::LargestUpPlane;
 using stationreg::test::RunStationreg;
 using stationreg::test::ScratchDir;
+using stationreg::test::SimulatedSite;
+using stationreg::test::SimulatedSiteSpec;
 using stationreg::test::SmallSimulatedSite;
 using stationreg::test::WriteScript;
 
@@ -433,18 +435,11 @@ namespace {
 
 // A four-station simulated site (the chain S1-S2-S3-S4 of the simulator), made once per test process.
 const std::string& FourStationSite() {
-  static std::string project;
-  if (project.empty()) {
-    const std::string dir = ScratchDir("gui_site4");
-    std::string out;
-    const int rc = RunStationreg("simulate --out " + dir +
-                                     " --stations 4 --seed 5 --points-per-station 120000 "
-                                     "--photos 3 --width 640 --height 480 --quiet",
-                                 &out);
-    if (rc != 0) ADD_FAILURE() << "simulate failed: " << out;
-    project = dir + "/site.stationreg.json";
-  }
-  return project;
+  SimulatedSiteSpec spec;
+  spec.stations = 4;
+  spec.seed = 5;
+  spec.points_per_station = 120000;
+  return SimulatedSite(spec);
 }
 
 // Every station's pose relative to the reference against the ground truth's: the largest rotation
@@ -950,18 +945,12 @@ std::string FileText(const std::string& path) {
 // 3 million points on the build machine): the script's `quit` comes one frame after `export` starts, and a
 // small site's export can finish within that frame.
 const std::string& LargeSimulatedPair() {
-  static std::string project;
-  if (project.empty()) {
-    const std::string dir = ScratchDir("gui_large_pair");
-    std::string out;
-    const int rc = RunStationreg("simulate --out " + dir +
-                                     " --stations 2 --seed 3 --points-per-station 1500000 "
-                                     "--photos 1 --width 320 --height 240 --quiet",
-                                 &out);
-    if (rc != 0) ADD_FAILURE() << "simulate failed: " << out;
-    project = dir + "/site.stationreg.json";
-  }
-  return project;
+  SimulatedSiteSpec spec;
+  spec.points_per_station = 1500000;
+  spec.photos = 1;
+  spec.width = 320;
+  spec.height = 240;
+  return SimulatedSite(spec);
 }
 
 }  // namespace

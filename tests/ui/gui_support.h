@@ -22,20 +22,7 @@ namespace stationreg::test {
 
 // A small simulated site (two stations with photos; the simulator moves a vehicle and a container, adds
 // people and materials between them), made once per test process.
-inline const std::string& SmallSimulatedSite() {
-  static std::string project;
-  if (project.empty()) {
-    const std::string dir = ScratchDir("gui_site");
-    std::string out;
-    const int rc = RunStationreg("simulate --out " + dir +
-                                     " --stations 2 --seed 3 --points-per-station 150000 "
-                                     "--photos 3 --width 640 --height 480 --quiet",
-                                 &out);
-    if (rc != 0) ADD_FAILURE() << "simulate failed: " << out;
-    project = dir + "/site.stationreg.json";
-  }
-  return project;
-}
+inline const std::string& SmallSimulatedSite() { return SimulatedSite({}); }
 
 // A session on `project` with its first two stations prepared as the window prepares them (default options):
 // what the window will compute, from the same core code.

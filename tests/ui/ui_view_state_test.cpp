@@ -590,6 +590,17 @@ void OpenAndWait(Controller& c, const std::string& project) {
   c.Poll();
 }
 
+// A two-station simulated pair of 60k points a station with one small photo each, for the controller tests
+// that open and register a project.
+const std::string& SmallPairWithOnePhoto() {
+  test::SimulatedSiteSpec spec;
+  spec.points_per_station = 60000;
+  spec.photos = 1;
+  spec.width = 320;
+  spec.height = 240;
+  return test::SimulatedSite(spec);
+}
+
 }  // namespace
 
 // The nice values of this process's threads (/proc/self/task/*/stat, the 19th field).
@@ -611,17 +622,11 @@ std::set<int> ThreadNiceValues() {
 // The window's jobs yield to its drawing: while a registration runs, its worker thread's nice value is the
 // window's plus kJobNiceness, and the window's own thread keeps its priority.
 TEST(UiController, JobsRunBelowTheWindowsOwnPriority) {
-  const std::string dir = test::ScratchDir("ui_job_priority");
-  std::string out;
-  ASSERT_EQ(test::RunStationreg("simulate --out " + dir +
-                                    " --stations 2 --seed 3 --points-per-station 60000 --photos 1 --width 320 "
-                                    "--height 240 --quiet",
-                                &out),
-            0)
-      << out;
+  const std::string& project = SmallPairWithOnePhoto();
+  ASSERT_FALSE(project.empty());
   RecordingSink sink;
   Controller c(&sink, true);
-  OpenAndWait(c, dir + "/site.stationreg.json");
+  OpenAndWait(c, project);
   const auto tid = static_cast<id_t>(::syscall(SYS_gettid));
   const int own = ::getpriority(PRIO_PROCESS, tid);
   const int job = std::min(19, own + kJobNiceness);
@@ -640,15 +645,8 @@ TEST(UiController, JobsRunBelowTheWindowsOwnPriority) {
 }
 
 TEST(UiController, LargeStationsAreDrawnFromAnOctreeCachedBesideTheProject) {
-  const std::string dir = test::ScratchDir("ui_octree");
-  std::string out;
-  ASSERT_EQ(test::RunStationreg("simulate --out " + dir +
-                                    " --stations 2 --seed 3 --points-per-station 60000 --photos 1 --width 320 "
-                                    "--height 240 --quiet",
-                                &out),
-            0)
-      << out;
-  const std::string project = dir + "/site.stationreg.json";
+  const std::string& project = SmallPairWithOnePhoto();
+  ASSERT_FALSE(project.empty());
   RecordingSink sink;
   {
     Controller c(&sink, true);
