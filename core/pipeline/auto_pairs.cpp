@@ -152,9 +152,10 @@ struct Neighbour {
   int a = 0, b = 0;
   double distance_m = 0;
 };
+// `groups` (empty: every pose in one frame): stations whose poses lie in different frames are not compared.
 std::vector<Neighbour> PoseNeighbours(const std::vector<std::optional<Eigen::Matrix4d>>& poses,
                                       const std::vector<Eigen::Vector3d>& origins, const std::vector<double>& range,
-                                      int k) {
+                                      int k, const std::vector<int>& groups = {}) {
   const int n = static_cast<int>(poses.size());
   std::vector<Neighbour> out;
   for (int i = 0; i < n; ++i) {
@@ -165,6 +166,7 @@ std::vector<Neighbour> PoseNeighbours(const std::vector<std::optional<Eigen::Mat
     for (int j = 0; j < n; ++j) {
       const auto& wj = poses[j];
       if (j == i || !wj) continue;
+      if (!groups.empty() && groups[i] != groups[j]) continue;
       const Eigen::Vector3d oj = wj->topLeftCorner<3, 3>() * origins[j] + wj->topRightCorner<3, 1>();
       dist[j] = (oi - oj).norm();
       const double reach = range[i] + range[j];
@@ -316,15 +318,17 @@ std::vector<PairCandidate> FindComposedCandidates(const Project& project,
                                                   const std::vector<Eigen::Vector3d>& origins,
                                                   const std::vector<double>& ranges_m,
                                                   const std::set<std::pair<std::string, std::string>>& tried,
-                                                  const AutoPairOptions& options) {
+                                                  const AutoPairOptions& options, const std::vector<int>& groups) {
   options.Check();
   const int n = static_cast<int>(project.stations.size());
   if (static_cast<int>(world_from_station.size()) != n || static_cast<int>(origins.size()) != n ||
       static_cast<int>(ranges_m.size()) != n)
     throw InputError("auto pairs: one composed pose, scanner origin and range per station is needed");
+  if (!groups.empty() && static_cast<int>(groups.size()) != n)
+    throw InputError("auto pairs: one group per station is needed");
   std::map<std::pair<int, int>, PairCandidate> found;
   if (options.composed_candidates <= 0) return {};
-  for (const Neighbour& nb : PoseNeighbours(world_from_station, origins, ranges_m, options.composed_candidates)) {
+  for (const Neighbour& nb : PoseNeighbours(world_from_station, origins, ranges_m, options.composed_candidates, groups)) {
     const int t = std::min(nb.a, nb.b), s = std::max(nb.a, nb.b);
     const std::string &tid = project.stations[t].id, &sid = project.stations[s].id;
     if (tried.count({tid, sid}) || tried.count({sid, tid})) continue;

@@ -15,10 +15,11 @@
 //   differences between the horizontal ones, area weighted), cosine similarity; each station proposes
 //   its plane_candidates most similar stations.
 // Second round (composed_candidates > 0): once the first round's accepted links have composed the
-// stations' poses, each registered station proposes its composed_candidates nearest registered stations
-// under those poses, by the same test as the starting-pose cue (scanners within the sum of the
-// stations' measured ranges); the pairs the first round did not try are verified by the pairwise
-// registration starting from the relative pose the composed poses give.
+// stations' poses (each group of stations they join in its own frame, from its own reference), each
+// station with a pose proposes its composed_candidates nearest stations of its group under those poses,
+// by the same test as the starting-pose cue (scanners within the sum of the stations' measured ranges);
+// the pairs the first round did not try are verified by the pairwise registration starting from the
+// relative pose the composed poses give.
 #include <Eigen/Core>
 #include <optional>
 #include <set>
@@ -77,13 +78,15 @@ std::vector<PairCandidate> FindCandidatePairs(const Project& project, const std:
 // The second round: `world_from_station[i]` station i's composed pose (none: not registered), `origins[i]`
 // and `ranges_m[i]` its scanner position and measured range (StationSummary's; range 0: unknown, any distance
 // passes). Pairs in `tried` (target, source ids as the first round ordered them) are left out. Ordered by
-// (target, source) in the project's station order, each with round 2 and its start. Deterministic.
+// (target, source) in the project's station order, each with round 2 and its start. `groups[i]`: the frame
+// station i's pose is composed in (each group of stations the links join has its own, from its own reference);
+// only stations of one group are compared. Empty: every pose in one frame. Deterministic.
 std::vector<PairCandidate> FindComposedCandidates(const Project& project,
                                                   const std::vector<std::optional<Eigen::Matrix4d>>& world_from_station,
                                                   const std::vector<Eigen::Vector3d>& origins,
                                                   const std::vector<double>& ranges_m,
                                                   const std::set<std::pair<std::string, std::string>>& tried,
-                                                  const AutoPairOptions& options);
+                                                  const AutoPairOptions& options, const std::vector<int>& groups = {});
 // The same from prepared data: `data[i]` station i's data, or nullptr when not prepared.
 std::vector<PairCandidate> FindCandidatePairs(const Project& project, const std::vector<const StationData*>& data,
                                               const AutoPairOptions& options);

@@ -118,8 +118,12 @@ Mat4 HeldFromFile(const Mat4& m, const Vec3& target_shift, const Vec3& source_sh
 }
 
 void ComposeStations(const Project& project, const PipelineOptions& options, ProjectResult* result) {
+  ComposeStationsFrom(project, options, ReferenceOf(project, result->pairs), result);
+}
+
+void ComposeStationsFrom(const Project& project, const PipelineOptions& options, const std::string& ref_id,
+                         ProjectResult* result) {
   const int n = static_cast<int>(project.stations.size());
-  const std::string ref_id = ReferenceOf(project, result->pairs);
   const int ref = project.FindStation(ref_id);
   if (ref < 0) throw InputError(project.path + ": the reference station '" + ref_id + "' is not in the project");
   result->reference = ref_id;

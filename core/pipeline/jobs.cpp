@@ -234,15 +234,41 @@ std::vector<PairCandidate> ComposedRoundPairs(const Project& project, const Pipe
     return {};
   for (size_t i = 0; i < n; ++i)
     if (plan.stations[i] != project.stations[i].id) return {};  // a plan of the stations in another order
+  // The reference's group as `first` composed it (group 0); every other group of stations the ok links join,
+  // in the frame of its earliest station in the project (group: that station's index + 1), so that a group the
+  // first round left apart from the reference proposes its own near pairs too.
   std::vector<std::optional<Mat4>> poses(n);
+  std::vector<int> groups(n, -1);
   for (size_t i = 0; i < n; ++i) {
     const auto it = first.stations.find(project.stations[i].id);
-    if (it != first.stations.end() && it->second.status != StationStatus::kUnregistered)
+    if (it != first.stations.end() && it->second.status != StationStatus::kUnregistered) {
       poses[i] = it->second.world_from_station;
+      groups[i] = 0;
+    }
+  }
+  ProjectResult links;
+  for (const PairResult& p : first.pairs)
+    if (p.ok) links.pairs.push_back(p);
+  std::vector<bool> linked(n, false);
+  for (const PairResult& p : links.pairs)
+    for (const std::string& id : {p.target, p.source}) {
+      const int i = project.FindStation(id);
+      if (i >= 0) linked[i] = true;
+    }
+  for (size_t i = 0; i < n; ++i) {
+    if (groups[i] >= 0 || !linked[i]) continue;
+    ProjectResult group = links;
+    ComposeStationsFrom(project, options, project.stations[i].id, &group);
+    for (size_t j = 0; j < n; ++j) {
+      const auto it = group.stations.find(project.stations[j].id);
+      if (groups[j] >= 0 || it == group.stations.end() || it->second.status == StationStatus::kUnregistered) continue;
+      poses[j] = it->second.world_from_station;
+      groups[j] = static_cast<int>(i) + 1;
+    }
   }
   std::set<std::pair<std::string, std::string>> tried;
   for (const PairCandidate& c : plan.pairs) tried.insert({c.target, c.source});
-  return FindComposedCandidates(project, poses, plan.origins, plan.ranges_m, tried, options.auto_pairs);
+  return FindComposedCandidates(project, poses, plan.origins, plan.ranges_m, tried, options.auto_pairs, groups);
 }
 
 ProjectResult AssembleRounds(const Project& project, const PipelineOptions& options, const JobPlan& plan,

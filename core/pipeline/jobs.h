@@ -62,7 +62,9 @@ ProjectResult AssembleProject(const Project& project, const PipelineOptions& opt
 
 // The second round of automatic pairs (auto_pairs.h FindComposedCandidates): `first` is AssembleProject of
 // `plan` (the first round); the candidates its composed poses propose that the plan did not try, each with
-// round 2 and its start. None without automatic pairs, without the plan's origins and ranges, or with
+// round 2 and its start. Every group of stations the ok links join proposes within itself: the reference's
+// group from `first`'s poses, each other group composed in the frame of its earliest station
+// (ComposeStationsFrom). None without automatic pairs, without the plan's origins and ranges, or with
 // auto_pairs.composed_candidates 0.
 std::vector<PairCandidate> ComposedRoundPairs(const Project& project, const PipelineOptions& options,
                                               const JobPlan& plan, const ProjectResult& first);

@@ -351,6 +351,11 @@ std::string MatchesCsv(const ProjectResult& result);
 // global adjustment where the pairs form loops; flags pairs that disagree (ok -> failed) and fills
 // result->stations and result->loops. Called by RegisterProject; public for tools that edit pairs.
 void ComposeStations(const Project& project, const PipelineOptions& options, ProjectResult* result);
+// The same from the station `reference` (an id of the project) instead of ReferenceOf's: the poses of the group
+// of stations the ok pairs join to it, in its frame (the second round of automatic pairs composes every group
+// so, jobs.h ComposedRoundPairs).
+void ComposeStationsFrom(const Project& project, const PipelineOptions& options, const std::string& reference,
+                         ProjectResult* result);
 // The station ComposeStations takes as the reference for these pairs: the project's `reference`, else for a
 // project with automatic pairs the station with the most ok pairs in the largest group of stations the ok
 // pairs join (ties: the earlier station in the file), else the first station.

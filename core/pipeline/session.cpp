@@ -548,11 +548,35 @@ FineDecision DecideFine(const FineResult& planes, const StartingEstimate& start,
                        : "planes failed (" + OrDefault(planes.reason, "no consistent plane pairs") + ")";
     *icp = tools.icp(d.target_from_source, SubJob(job, 0.0, 0.5).get());
     const IcpResult& ic = **icp;
+    // From the planes' solve, the ICP is to fix what the planes leave free, not to undo what they fix: the
+    // directions they fix fit the whole clouds, so a pose that fits them worse than the planes' solve (beyond two
+    // standard errors of the share) moved a fixed direction, whatever its own tests say (a weakly conditioned
+    // ICP over a small overlap can settle in a wrong minimum and still converge).
+    bool fits = true;
+    std::string fit_said;
+    if (ic.success && planes.success && tools.fit) {
+      const std::vector<double> shares = tools.fit({ic.target_from_source, planes.target_from_source});
+      const double fit_icp = shares[0], fit_planes = shares[1];
+      const double n = static_cast<double>(std::max<size_t>(1, tools.fit_points));
+      const double se = std::sqrt(std::max(fit_planes * (1 - fit_planes), 1.0 / n) / n);
+      fits = fit_icp + 2 * se >= fit_planes;
+      fit_said = Fixed(100 * fit_icp, 1) + "% against " + Fixed(100 * fit_planes, 1) + "% of " + pr.source +
+                 " within " + Fixed(options.icp.max_distance_end_m, 3) + " m of " + pr.target;
+    }
     steps->push_back(
         {"fine: whole-cloud ICP",
          "from the " + std::string(planes.success ? "planes' solve" : "starting estimate") + ": " + DescribeIcp(ic),
-         ic.success, ic.success ? "converged, every direction fixed" : ic.reason});
-    if (ic.success) {
+         ic.success && fits,
+         !ic.success ? ic.reason
+         : fits      ? "converged, every direction fixed" + (fit_said.empty() ? std::string() : " (" + fit_said + ")")
+                     : "it fits the whole clouds worse than the planes' solve it started from (" + fit_said +
+                      "): it moved a direction the planes fix"});
+    if (ic.success && !fits) {
+      d.notes.push_back(planes_said + "; point-to-plane ICP on the full clouds converged but fits them worse than the "
+                                      "planes' solve (" +
+                        fit_said + "), so it is not taken; " + DescribeIcp(ic));
+      icp->reset();
+    } else if (ic.success) {
       d.notes.push_back(planes_said + "; point-to-plane ICP on the full clouds fixed it, " + DescribeIcp(ic));
       d.method = planes.success ? FineMethod::kPlanesIcp : FineMethod::kIcp;
       d.success = true;
