@@ -114,5 +114,31 @@ TEST(AutoPairs, ComposedPosesProposeTheUntriedNearStationsWithTheirRelativePose)
   EXPECT_THROW(FindComposedCandidates(p, composed, {}, ranges, tried, AutoPairOptions{}), InputError);
 }
 
+// Groups of stations the links join apart from each other each have poses in their own frame: each group
+// proposes within itself, and stations of different groups are never compared, however near their poses lie
+// in numbers (two frames say nothing about where one group stands from the other).
+TEST(AutoPairs, EachGroupProposesWithinItsOwnFrameOnly) {
+  const Project p = LineOfStations(4, 8.0, false);
+  // L0, L1: the reference's group; L2, L3: a group composed from L2, whose frame puts L2 at the origin, on L0.
+  std::vector<std::optional<Mat4>> composed(4, Mat4::Identity());
+  (*composed[1])(0, 3) = 10.0;
+  (*composed[3])(0, 3) = 10.0;
+  const std::vector<Eigen::Vector3d> origins(4, Eigen::Vector3d::Zero());
+  const std::vector<double> ranges(4, 8.0);
+  const std::vector<int> groups{0, 0, 3, 3};
+  AutoPairOptions o;
+  const std::vector<PairCandidate> c = FindComposedCandidates(p, composed, origins, ranges, {}, o, groups);
+  ASSERT_EQ(c.size(), 2u);
+  EXPECT_EQ(c[0].target, "L0");
+  EXPECT_EQ(c[0].source, "L1");
+  EXPECT_EQ(c[1].target, "L2");
+  EXPECT_EQ(c[1].source, "L3");
+  ASSERT_TRUE(c[1].start);
+  EXPECT_NEAR((*c[1].start)(0, 3), 10.0, 1e-12);  // L2_from_L3 in their group's frame
+  // One frame for all (no groups): every pair lies within reach in numbers, across the groups too.
+  EXPECT_EQ(FindComposedCandidates(p, composed, origins, ranges, {}, o).size(), 6u);
+  EXPECT_THROW(FindComposedCandidates(p, composed, origins, ranges, {}, o, {0, 0}), InputError);
+}
+
 }  // namespace
 }  // namespace stationreg
