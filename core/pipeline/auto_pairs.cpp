@@ -328,7 +328,8 @@ std::vector<PairCandidate> FindComposedCandidates(const Project& project,
     throw InputError("auto pairs: one group per station is needed");
   std::map<std::pair<int, int>, PairCandidate> found;
   if (options.composed_candidates <= 0) return {};
-  for (const Neighbour& nb : PoseNeighbours(world_from_station, origins, ranges_m, options.composed_candidates, groups)) {
+  for (const Neighbour& nb :
+       PoseNeighbours(world_from_station, origins, ranges_m, options.composed_candidates, groups)) {
     const int t = std::min(nb.a, nb.b), s = std::max(nb.a, nb.b);
     const std::string &tid = project.stations[t].id, &sid = project.stations[s].id;
     if (tried.count({tid, sid}) || tried.count({sid, tid})) continue;

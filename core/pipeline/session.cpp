@@ -572,8 +572,9 @@ FineDecision DecideFine(const FineResult& planes, const StartingEstimate& start,
                      : "it fits the whole clouds worse than the planes' solve it started from (" + fit_said +
                       "): it moved a direction the planes fix"});
     if (ic.success && !fits) {
-      d.notes.push_back(planes_said + "; point-to-plane ICP on the full clouds converged but fits them worse than the "
-                                      "planes' solve (" +
+      d.notes.push_back(planes_said +
+                        "; point-to-plane ICP on the full clouds converged but fits them worse than the "
+                        "planes' solve (" +
                         fit_said + "), so it is not taken; " + DescribeIcp(ic));
       icp->reset();
     } else if (ic.success) {
