@@ -96,6 +96,10 @@ int Child(const std::string& project_path, int threads, const std::string& ply_d
   std::optional<PoseError> final_pose = r.ok ? r.evaluation : r.refused_evaluation;
   line(r.ok ? "pair" : "pair-failed", pair_s, PeakMb(), final_pose, pair_cpu);
   std::printf("method %s\n", r.FineOk() ? ToString(r.fine_decision->method) : "none");
+  // The pose in full precision, so that runs can be compared for identical results.
+  std::printf("pose");
+  for (int i = 0; i < 16; ++i) std::printf(" %.17g", r.target_from_source(i / 4, i % 4));
+  std::printf("\n");
   std::printf("points %zu %zu\n", p.stations[0].cloud.size(), p.stations[1].cloud.size());
   std::printf("cpu %.2f\n", CpuSeconds());
   std::fflush(stdout);
