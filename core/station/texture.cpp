@@ -1,4 +1,5 @@
-// RGB texture mapping with a z-buffer. Per image: project every point (parallel over points), sort
+// RGB texture mapping with a z-buffer. Per image: project every point (parallel over points; the blocks of
+// consecutive points whose bounding box lies wholly outside a pinhole's view are skipped), sort
 // the projected points by pixel row (counting sort, stable), build the z-buffer with small splats
 // (parallel over bands of rows, so every pixel has one writer and the rows stay in cache), then test
 // each point against the z-buffer at its pixel, keep the nearest visible projection per pixel and,
@@ -105,6 +106,115 @@ void AssignLarge(std::vector<T>* v, size_t n, const T& value) {
   v->assign(n, value);
 }
 
+// A closed interval of doubles, for bounding a projection over a box of points.
+struct Interval {
+  double lo, hi;
+};
+Interval operator+(Interval a, Interval b) { return {a.lo + b.lo, a.hi + b.hi}; }
+Interval operator*(Interval a, Interval b) {
+  const double p[4] = {a.lo * b.lo, a.lo * b.hi, a.hi * b.lo, a.hi * b.hi};
+  return {std::min({p[0], p[1], p[2], p[3]}), std::max({p[0], p[1], p[2], p[3]})};
+}
+Interval operator*(double k, Interval a) {
+  return k >= 0 ? Interval{k * a.lo, k * a.hi} : Interval{k * a.hi, k * a.lo};
+}
+Interval operator+(double k, Interval a) { return {k + a.lo, k + a.hi}; }
+Interval Square(Interval a) {
+  if (a.lo >= 0) return {a.lo * a.lo, a.hi * a.hi};
+  if (a.hi <= 0) return {a.hi * a.hi, a.lo * a.lo};
+  return {0, std::max(a.lo * a.lo, a.hi * a.hi)};
+}
+
+// Consecutive points of a scan lie close together (a scanner's profile, a camera's rows): the cloud's points
+// in blocks of kCullBlock, each with the bounding box of its points, let an image skip the blocks that lie
+// wholly outside its view before projecting a point of them.
+constexpr size_t kCullBlock = 256;
+struct PointBox {
+  Eigen::Vector3f lo, hi;
+  bool finite;
+};
+
+std::vector<PointBox> BlockBoxes(const Cloud& cloud, int threads) {
+  const size_t n = cloud.size(), blocks = (n + kCullBlock - 1) / kCullBlock;
+  std::vector<PointBox> boxes(blocks);
+  const Chunks chunks(blocks, threads);
+  ParallelTasks(chunks.count, threads, [&](int ci) {
+    for (size_t b = chunks.begin(ci); b < chunks.end(ci); ++b) {
+      PointBox& box = boxes[b];
+      box.lo = box.hi = cloud.positions[b * kCullBlock];
+      box.finite = true;
+      for (size_t i = b * kCullBlock, e = std::min(n, (b + 1) * kCullBlock); i < e; ++i) {
+        const Eigen::Vector3f& p = cloud.positions[i];
+        box.finite = box.finite && p.allFinite();
+        box.lo = box.lo.cwiseMin(p);
+        box.hi = box.hi.cwiseMax(p);
+      }
+    }
+  });
+  return boxes;
+}
+
+// Whether no point of `box` can fall inside pinhole camera `pin`'s W x H image under the projection of
+// ColourStation (point pc = R p + t in the camera frame; z > 0; for a distorted camera x^2 + y^2 <= fov_limit2
+// with x = pc.x / pc.z; the pixel inside (-0.5, W - 0.5) x (-0.5, H - 0.5)). Conservative: the box's
+// extremes are bounded with margins far above the rounding of the per-point arithmetic (a relative 1e-9, a
+// pixel on the image bounds), so a block it rejects holds no point that the projection would accept.
+bool OutsideView(const PointBox& box, const Eigen::Matrix3d& R, const Eigen::Vector3d& t, const PinholeCamera& pin,
+                 bool distorted, double fov_limit2, int W, int H) {
+  if (!box.finite || !(pin.fx > 0) || !(pin.fy > 0)) return false;
+  const Eigen::Vector3d lo = box.lo.cast<double>(), hi = box.hi.cast<double>();
+  double zlo = std::numeric_limits<double>::infinity(), zhi = -zlo;
+  Eigen::Vector3d corner[8];
+  double scale = t.cwiseAbs().maxCoeff();
+  for (int c = 0; c < 8; ++c) {
+    const Eigen::Vector3d p((c & 1) ? hi.x() : lo.x(), (c & 2) ? hi.y() : lo.y(), (c & 4) ? hi.z() : lo.z());
+    scale = std::max(scale, p.cwiseAbs().maxCoeff());
+    corner[c] = R * p + t;
+    zlo = std::min(zlo, corner[c].z());
+    zhi = std::max(zhi, corner[c].z());
+  }
+  // A coordinate is linear in the point: its extremes over the box are at corners, up to rounding.
+  const double eps = 1e-9 * (1 + 2 * scale);
+  if (zhi < -eps) return true;  // wholly behind the camera
+  if (!(zlo > eps)) return false;
+  // x = pc.x / pc.z with pc.z > 0 is linear-fractional: its extremes over the box are at corners too.
+  Interval x{std::numeric_limits<double>::infinity(), -std::numeric_limits<double>::infinity()}, y = x;
+  for (const Eigen::Vector3d& c : corner) {
+    const double cx = c.x() / c.z(), cy = c.y() / c.z();
+    x = {std::min(x.lo, cx), std::max(x.hi, cx)};
+    y = {std::min(y.lo, cy), std::max(y.hi, cy)};
+  }
+  auto widen = [](Interval a) {
+    const double m = 1e-9 * (1 + std::max(std::abs(a.lo), std::abs(a.hi)));
+    return Interval{a.lo - m, a.hi + m};
+  };
+  x = widen(x);
+  y = widen(y);
+  if (!std::isfinite(x.lo) || !std::isfinite(x.hi) || !std::isfinite(y.lo) || !std::isfinite(y.hi)) return false;
+  Interval u, v;
+  if (distorted) {
+    // Only points within the field-of-view limit are projected.
+    if (Square(x).lo + Square(y).lo > fov_limit2 * (1 + 1e-9)) return true;
+    const double a = std::sqrt(fov_limit2) * (1 + 1e-9);
+    x = {std::max(x.lo, -a), std::min(x.hi, a)};
+    y = {std::max(y.lo, -a), std::min(y.hi, a)};
+    if (x.lo > x.hi || y.lo > y.hi) return true;
+    const double k1 = pin.distortion[0], k2 = pin.distortion[1], p1 = pin.distortion[2], p2 = pin.distortion[3],
+                 k3 = pin.distortion[4];
+    const Interval x2 = Square(x), y2 = Square(y), xy = x * y;
+    const Interval r2 = x2 + y2;
+    const Interval radial = 1.0 + r2 * (k1 + r2 * (k2 + k3 * r2));
+    const Interval xd = x * radial + (2 * p1) * xy + p2 * (r2 + 2.0 * x2);
+    const Interval yd = y * radial + p1 * (r2 + 2.0 * y2) + (2 * p2) * xy;
+    u = pin.cx + pin.fx * widen(xd);
+    v = pin.cy + pin.fy * widen(yd);
+  } else {
+    u = pin.cx + pin.fx * x;
+    v = pin.cy + pin.fy * y;
+  }
+  return u.hi < -1.5 || v.hi < -1.5 || u.lo > W + 0.5 || v.lo > H + 0.5;
+}
+
 }  // namespace
 
 void PixelPointMap::Reset(int width, int height) {
@@ -198,6 +308,7 @@ TextureMaps ColourStation(const Project& project, Station& station, const Textur
   // point is projected once an image; the chunks' buffers are reused from image to image.
   const Chunks chunks(n, threads);
   std::vector<std::vector<RowPoint>> projected(chunks.count);
+  const std::vector<PointBox> boxes = BlockBoxes(cloud, threads);
   const float tol_abs = static_cast<float>(options.occlusion_abs_m);
   const float tol_rel = static_cast<float>(options.occlusion_rel);
   const int splat = options.splat_radius_px;
@@ -268,7 +379,8 @@ TextureMaps ColourStation(const Project& project, Station& station, const Textur
       return true;
     };
 
-    // 1. Project, and count the projected points per pixel row in each chunk.
+    // 1. Project (the blocks wholly outside a pinhole's view skipped), and count the projected points per
+    //    pixel row in each chunk.
     std::vector<std::vector<uint32_t>> row_hist(chunks.count);
     ParallelTasks(chunks.count, threads, [&](int ci) {
       std::vector<uint32_t>& hist = row_hist[ci];
@@ -276,10 +388,17 @@ TextureMaps ColourStation(const Project& project, Station& station, const Textur
       std::vector<RowPoint>& mine = projected[ci];
       mine.clear();
       Projection pr;
-      for (size_t i = chunks.begin(ci); i < chunks.end(ci); ++i) {
-        if (!project(i, &pr)) continue;
-        mine.push_back(RowPoint{pr, static_cast<uint32_t>(i)});
-        ++hist[pr.pix / W];
+      for (size_t i = chunks.begin(ci), e = chunks.end(ci); i < e;) {
+        const size_t block = i / kCullBlock, block_end = std::min(e, (block + 1) * kCullBlock);
+        if (pin && OutsideView(boxes[block], R, t, *pin, distorted, fov_limit2, W, H)) {
+          i = block_end;
+          continue;
+        }
+        for (; i < block_end; ++i) {
+          if (!project(i, &pr)) continue;
+          mine.push_back(RowPoint{pr, static_cast<uint32_t>(i)});
+          ++hist[pr.pix / W];
+        }
       }
     });
     CheckCancel(job);

@@ -1,5 +1,6 @@
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
 #include <limits>
 #include <opencv2/imgcodecs.hpp>
@@ -61,6 +62,62 @@ Scene MakeScene() {
   im.image = CoordinateImage(200, 150);
   s.station.images.push_back(im);
   return s;
+}
+
+// A scan around the camera (profiles of a sphere, in scan order, so blocks of consecutive points straddle the
+// edges of the view): every point the distorted camera model puts inside the image is seen and coloured, every
+// other point keeps no image, whatever blocks of points the colouring skips as out of view.
+TEST(Texture, EveryPointInsideADistortedViewIsColouredWhenBlocksAreSkipped) {
+  const std::array<double, 5> distortions[] = {
+      {0, 0, 0, 0, 0}, {-0.06, 0.012, 0.0004, -0.0003, 0}, {0.2, 0.05, -0.002, 0.001, 0.01}};
+  for (const auto& distortion : distortions) {
+    const double k1 = distortion[0];
+    Project project;
+    PinholeCamera cam = SmallCamera();
+    cam.distortion = distortion;
+    project.cameras["cam"] = cam;
+    Station st;
+    st.id = "S";
+    // A profile per azimuth step, each sweeping the elevation: a 6 m sphere about a camera 0.3 m off its centre.
+    for (int a = 0; a < 720; ++a)
+      for (int e = 0; e < 2048; ++e) {
+        const double az = a * M_PI / 360, el = -M_PI / 2 + (e + 0.5) * M_PI / 2048;
+        st.cloud.positions.emplace_back(float(6 * std::cos(el) * std::cos(az)), float(6 * std::cos(el) * std::sin(az)),
+                                        float(6 * std::sin(el)));
+      }
+    StationImage im;
+    im.path = "synthetic.png";
+    im.camera = "cam";
+    im.image = CoordinateImage(200, 150);
+    // Looking along +x (camera z) from 0.3 m up, tilted a little.
+    Eigen::Matrix3d R;
+    R.col(0) = Eigen::Vector3d(0, -1, 0);
+    R.col(1) = Eigen::Vector3d(std::sin(0.2), 0, -std::cos(0.2));
+    R.col(2) = Eigen::Vector3d(std::cos(0.2), 0, std::sin(0.2));
+    im.station_from_camera.topLeftCorner<3, 3>() = R;
+    im.station_from_camera.topRightCorner<3, 1>() = Eigen::Vector3d(0, 0, 0.3);
+    st.images.push_back(im);
+    // Occlusion is not what this tests: every point of the sphere counts as in front.
+    TextureOptions options = PointMaps();
+    options.occlusion_abs_m = 1.0;
+    const TextureMaps maps = ColourStation(project, st, options);
+    const Mat4 camera_from_station = InverseRigid(im.station_from_camera);
+    size_t inside = 0;
+    for (size_t i = 0; i < st.cloud.size(); ++i) {
+      const Eigen::Vector3d pc = camera_from_station.topLeftCorner<3, 3>() * st.cloud.positions[i].cast<double>() +
+                                 camera_from_station.topRightCorner<3, 1>();
+      Eigen::Vector2d px;
+      const double x = pc.x() / pc.z(), y = pc.y() / pc.z();
+      // The colouring's own field-of-view limit for a distorted camera (where the polynomial folds back).
+      const double fov2 = 4.0 * ((200.0 * 200.0) / (150.0 * 150.0) + (150.0 * 150.0) / (150.0 * 150.0));
+      const bool in = pc.z() > 0 && (!cam.HasDistortion() || x * x + y * y <= fov2) && cam.Project(pc, &px) &&
+                      px.x() > -0.5 && px.y() > -0.5 && px.x() < 199.5 && px.y() < 149.5;
+      inside += in ? 1 : 0;
+      ASSERT_EQ(maps.point_image[i], in ? 0 : -1) << "k1 " << k1 << " point " << i;
+    }
+    EXPECT_GT(inside, 1000u);
+    EXPECT_EQ(maps.visible_points[0], inside);
+  }
 }
 
 TEST(Texture, OccludedPointsTakeNoColourAndVisibleOnesMatchTheImage) {
