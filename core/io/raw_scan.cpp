@@ -45,9 +45,9 @@ class Eq1 {
       c1_ = std::cos(t1);
       s1_ = std::sin(t1);
     }
-    uint64_t bits;
-    std::memcpy(&bits, &t3, sizeof bits);
-    Slot& slot = cache_[(bits ^ (bits >> 29) ^ (bits >> 17)) & (kSlots - 1)];
+    // Slots by angle: a profile's rows step through theta3 in order, so they read the slots in order.
+    const size_t at = std::abs(t3) < 1e6 ? static_cast<size_t>(static_cast<int64_t>(std::floor(t3 * kSlotsPerRad))) : 0;
+    Slot& slot = cache_[at & (kSlots - 1)];
     if (!slot.used || slot.t3 != t3 || std::signbit(slot.t3) != std::signbit(t3)) {
       slot.used = true;
       slot.t3 = t3;
@@ -60,7 +60,9 @@ class Eq1 {
   }
 
  private:
-  static constexpr size_t kSlots = 8192;
+  // About 0.4 mrad a slot: finer than the angular step of a survey scan's profile.
+  static constexpr size_t kSlots = 16384;
+  static constexpr double kSlotsPerRad = kSlots / 6.283185307179586;
   struct Slot {
     double t3 = 0, c = 1, s = 0;
     bool used = false;
@@ -70,6 +72,22 @@ class Eq1 {
   bool have_t1_ = false;
   std::vector<Slot> cache_ = std::vector<Slot>(kSlots);
 };
+
+// Whether the eight characters at p are all decimal digits; if so, *value is their number.
+inline bool AllDigits(const char* p, uint64_t* value) {
+  uint64_t v;
+  std::memcpy(&v, p, sizeof v);
+  // Each byte within '0'..'9': its high nibble is 3, and adding 6 leaves it 3.
+  if ((v & 0xF0F0F0F0F0F0F0F0ull) != 0x3030303030303030ull ||
+      ((v + 0x0606060606060606ull) & 0xF0F0F0F0F0F0F0F0ull) != 0x3030303030303030ull)
+    return false;
+  v -= 0x3030303030303030ull;  // the digits, the first in the lowest byte (little-endian)
+  v = (v * 10 + (v >> 8)) & 0x00FF00FF00FF00FFull;
+  v = (v * 100 + (v >> 16)) & 0x0000FFFF0000FFFFull;
+  v = (v * 10000 + (v >> 32)) & 0x00000000FFFFFFFFull;
+  *value = v;
+  return true;
+}
 
 // A decimal in the writer's plain form ("-12.345": a sign, at most 19 digits with one point, no exponent) whose
 // digits as an integer m and count of decimals k have m <= 2^53 and k <= 22: m and 10^k are exact doubles, so
@@ -84,6 +102,15 @@ const char* PlainDecimal(const char* p, const char* e, double* v) {
   uint64_t m = 0;
   int digits = 0, decimals = -1;
   for (; p != e; ++p) {
+    // Eight digits at once where the text holds them (the same m as one digit at a time).
+    uint64_t eight;
+    if (e - p >= 8 && digits <= 11 && AllDigits(p, &eight)) {
+      m = m * 100000000 + eight;
+      digits += 8;
+      if (decimals >= 0) decimals += 8;
+      p += 7;
+      continue;
+    }
     const unsigned d = static_cast<unsigned>(*p - '0');
     if (d < 10) {
       if (++digits > 19) return nullptr;
@@ -98,7 +125,7 @@ const char* PlainDecimal(const char* p, const char* e, double* v) {
   if (digits == 0 || decimals == 0 || (p != e && (*p == 'e' || *p == 'E'))) return nullptr;
   if (decimals < 0) decimals = 0;
   if (m > (uint64_t{1} << 53) || decimals > 22) return nullptr;
-  const double x = static_cast<double>(m) / kPow10[decimals];
+  const double x = decimals == 0 ? static_cast<double>(m) : static_cast<double>(m) / kPow10[decimals];
   *v = negative ? -x : x;
   return p;
 }

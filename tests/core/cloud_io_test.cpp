@@ -4,6 +4,7 @@
 #include <cmath>
 #include <fstream>
 #include <opencv2/imgcodecs.hpp>
+#include <random>
 
 #include "core/common/error.h"
 #include "core/io/cloud_io.h"
@@ -230,6 +231,48 @@ TEST(CloudIo, DispatchByExtension) {
   EXPECT_MESSAGE(ErrorOf([&] { ReadCloudFile(dir + "/c.obj"); }), "c.obj: unknown cloud format '.obj'");
   EXPECT_MESSAGE(ErrorOf([&] { WriteCloudFile(dir + "/c.obj", c); }), "c.obj: cannot write cloud format '.obj'");
   EXPECT_MESSAGE(ErrorOf([&] { WriteCloudFile(dir + "/no/such/dir/c.ply", c); }), "no/such/dir/c.ply: cannot write");
+}
+
+// The reader's own number parsing (plain decimals, eight digits at a time where it can) gives the values
+// std::from_chars gives: a file of plain numbers reads the same, bit for bit, as the same numbers with an
+// exponent (which take from_chars), over short and long digit runs, up to 19 digits and beyond.
+TEST(CloudIo, RawLineScanPlainNumbersReadAsFromChars) {
+  const std::string dir = test::ScratchDir("raw_plain");
+  HybridScanner s;
+  s.id = "hybrid";
+  s.lines = {{0.85, 0.12, 0.20}, {1.0, 0.0, 0.5}};
+  std::mt19937_64 rng(7);
+  auto digits = [&](int count) {
+    std::string d;
+    for (int k = 0; k < count; ++k) d += char('0' + rng() % 10);
+    return d;
+  };
+  // A plain decimal: a sign, 0-3 integer digits (at least one digit in all), 0-22 decimals.
+  auto plain = [&](bool positive) {
+    std::string t = (!positive && rng() % 2) ? "-" : "";
+    const int whole = int(rng() % 4), decimals = int(rng() % 23);
+    t += whole == 0 && decimals == 0 ? "1" : digits(whole);
+    if (decimals > 0) t += (whole == 0 ? "0." : ".") + digits(decimals);
+    return t;
+  };
+  std::string a = "line,theta1,theta3,r4,intensity\n", b = a;
+  const int rows = 20000;
+  for (int i = 0; i < rows; ++i) {
+    const std::string f[5] = {std::to_string(i % 2), plain(false), plain(false), plain(true), plain(false)};
+    for (int k = 0; k < 5; ++k) {
+      a += f[k] + (k < 4 ? "," : "\n");
+      b += f[k] + (k == 0 ? "" : "e0") + (k < 4 ? "," : "\n");
+    }
+  }
+  WriteText(dir + "/a.csv", a);
+  WriteText(dir + "/b.csv", b);
+  const Cloud ca = ReadRawLineScan(dir + "/a.csv", s), cb = ReadRawLineScan(dir + "/b.csv", s);
+  ASSERT_EQ(ca.size(), cb.size());
+  EXPECT_GT(ca.size(), size_t(rows) * 9 / 10);
+  for (size_t i = 0; i < ca.size(); ++i) {
+    ASSERT_EQ(ca.positions[i], cb.positions[i]) << "row " << i;
+    ASSERT_EQ(ca.intensity[i], cb.intensity[i]) << "row " << i;
+  }
 }
 
 TEST(CloudIo, RawLineScanOfManyRowsKeepsTheirOrderAndLineNumbers) {
