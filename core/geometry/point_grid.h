@@ -123,6 +123,13 @@ class CellMap {
     return nullptr;
   }
   size_t size() const { return size_; }
+  // Asks the processor to bring key's first slot into cache ahead of an Insert or Find of it.
+  void Prefetch(uint64_t key) const {
+    if (keys_.empty()) return;
+    const size_t i = MixHash(key) & mask_;
+    __builtin_prefetch(&keys_[i]);
+    __builtin_prefetch(&values_[i]);
+  }
 
  private:
   static constexpr uint64_t kEmpty = ~0ull;

@@ -220,7 +220,16 @@ Working Subsample(const Cloud& cloud, double voxel, int threads) {
             K.Key(FloorToInt(p.x() * K.inv) - K.x0, FloorToInt(p.y() * K.inv) - K.y0, FloorToInt(p.z() * K.inv) - K.z0);
       }
     });
+    // The voxels of the keys a little ahead are asked into cache (the tables are far larger than it).
+    constexpr size_t kAhead = 24;
     for (size_t i = b0; i < b1; ++i) {
+      if (i + kAhead < b1) {
+        const uint64_t ahead = keys[i + kAhead - b0];
+        if (ahead != keys[i + kAhead - 1 - b0]) {
+          __builtin_prefetch(&recent[planes_detail::MixHash(ahead) & (kRecent - 1)]);
+          first_met.Prefetch(ahead);
+        }
+      }
       const Eigen::Vector3f& p = cloud.positions[i];
       if (!all_finite && !p.allFinite()) continue;
       const uint64_t key = keys[i - b0];
