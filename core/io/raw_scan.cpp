@@ -328,13 +328,25 @@ Cloud ReadRawLineScan(const std::string& path, const HybridScanner& scanner) {
         }
         cut[t] = std::max(at, cut[t - 1]);
       }
+      // Each part's lines counted in parallel, then each part's first line number.
+      std::vector<size_t> piece_lines(threads, 0);
+      auto count = [&](int t) {
+        const std::string_view piece = text.substr(cut[t], cut[t + 1] - cut[t]);
+        piece_lines[t] = static_cast<size_t>(std::count(piece.begin(), piece.end(), '\n'));
+        if (t + 1 == threads && !piece.empty() && piece.back() != '\n') ++piece_lines[t];
+      };
+      {
+        std::vector<std::thread> pool;
+        for (int t = 1; t < threads; ++t)
+          if (cut[t + 1] > cut[t]) pool.emplace_back(count, t);
+        count(0);
+        for (auto& th : pool) th.join();
+      }
       std::vector<size_t> first(threads, line_no + 1);
       size_t lines_in_text = 0;
       for (int t = 0; t < threads; ++t) {
         first[t] = line_no + lines_in_text + 1;
-        const std::string_view piece = text.substr(cut[t], cut[t + 1] - cut[t]);
-        lines_in_text += static_cast<size_t>(std::count(piece.begin(), piece.end(), '\n'));
-        if (t + 1 == threads && !piece.empty() && piece.back() != '\n') ++lines_in_text;
+        lines_in_text += piece_lines[t];
       }
       auto work = [&](int t) {
         Part& part = parts[t];
