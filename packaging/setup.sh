@@ -15,10 +15,13 @@ build="${STATIONREG_BUILD_DIR:-$here/build}"
 jobs="$(nproc 2>/dev/null || echo 2)"
 sbuild="${STATIONREG_SANITIZE_BUILD_DIR:-$here/build-sanitize}"
 fuzz_seconds="${STATIONREG_FUZZ_SECONDS:-20}"
-# Every core test runs under AddressSanitizer + UBSan (`ctest -L core` in the sanitizer build) except
-# STATIONREG_SANITIZE_EXCLUDE (a ctest regular expression, empty: none); STATIONREG_SANITIZE_TESTS narrows the
-# run to a regular expression (default: all). Measured figures: ARCHITECTURE.md, "Sanitizer build and fuzzing".
-sanitize_exclude="${STATIONREG_SANITIZE_EXCLUDE-}"
+# The core tests run under AddressSanitizer + UBSan (`ctest -L core` in the sanitizer build) except
+# STATIONREG_SANITIZE_EXCLUDE (a ctest regular expression; set it empty to run every core test). By default it
+# leaves out the whole-site runs, the packaging and the Slurm engine: they run in the normal suite, and their
+# code runs sanitized in the smaller tests (ARCHITECTURE.md, "Sanitizer build and fuzzing", with the figures).
+# STATIONREG_SANITIZE_TESTS narrows the run to a regular expression (default: all).
+sanitize_exclude_default='^(slurm_register|Package\.|ChangedSites\.|JobsTest\.(AutomaticPairs|TheSecondRound|AStationOfAnotherSite|FolderJobs|PlanningAfter)|StationCacheTest\.(AutomaticPairs|AStationIsHeld|AChanged|SecondRun))'
+sanitize_exclude="${STATIONREG_SANITIZE_EXCLUDE-$sanitize_exclude_default}"
 sanitize_tests="${STATIONREG_SANITIZE_TESTS:-.}"
 
 PACKAGES=(build-essential cmake ninja-build pkg-config ccache git
