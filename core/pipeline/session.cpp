@@ -520,6 +520,29 @@ Cloud Thinned(const Cloud& cloud, size_t max_points) {
   return out;
 }
 
+// Whether an ICP's pose fits the whole clouds at least as well as the planes' solve it started from: its share
+// of the source's sample within the ICP's final distance of the target is no more than two binomial standard
+// errors (of the planes' share, over the sample's points) below the planes' share.
+struct FitComparison {
+  double icp = 0, planes = 0, standard_error = 0;
+  bool at_least_as_well = true;
+  std::string said;  // "3.4% against 4.2% of S22 within 0.020 m of S21"
+};
+
+FitComparison CompareFits(const FineTools& tools, const Mat4& icp_pose, const Mat4& planes_pose, const PairResult& pr,
+                          const PipelineOptions& options) {
+  FitComparison c;
+  const std::vector<double> shares = tools.fit({icp_pose, planes_pose});
+  c.icp = shares[0];
+  c.planes = shares[1];
+  const double n = static_cast<double>(std::max<size_t>(1, tools.fit_points));
+  c.standard_error = std::sqrt(std::max(c.planes * (1 - c.planes), 1.0 / n) / n);
+  c.at_least_as_well = c.icp + 2 * c.standard_error >= c.planes;
+  c.said = Fixed(100 * c.icp, 1) + "% against " + Fixed(100 * c.planes, 1) + "% of " + pr.source + " within " +
+           Fixed(options.icp.max_distance_end_m, 3) + " m of " + pr.target;
+  return c;
+}
+
 // The fine stage's decision from the planes' own result: where the planes leave a direction free (or give
 // no solve), the whole-cloud ICP may fix it, and only when its own tests say it does; a direction still free
 // is taken from the starting estimate only when that estimate is good along it on its own terms.
@@ -555,13 +578,9 @@ FineDecision DecideFine(const FineResult& planes, const StartingEstimate& start,
     bool fits = true;
     std::string fit_said;
     if (ic.success && planes.success && tools.fit) {
-      const std::vector<double> shares = tools.fit({ic.target_from_source, planes.target_from_source});
-      const double fit_icp = shares[0], fit_planes = shares[1];
-      const double n = static_cast<double>(std::max<size_t>(1, tools.fit_points));
-      const double se = std::sqrt(std::max(fit_planes * (1 - fit_planes), 1.0 / n) / n);
-      fits = fit_icp + 2 * se >= fit_planes;
-      fit_said = Fixed(100 * fit_icp, 1) + "% against " + Fixed(100 * fit_planes, 1) + "% of " + pr.source +
-                 " within " + Fixed(options.icp.max_distance_end_m, 3) + " m of " + pr.target;
+      const FitComparison c = CompareFits(tools, ic.target_from_source, planes.target_from_source, pr, options);
+      fits = c.at_least_as_well;
+      fit_said = c.said;
     }
     steps->push_back(
         {"fine: whole-cloud ICP",
@@ -598,16 +617,12 @@ FineDecision DecideFine(const FineResult& planes, const StartingEstimate& start,
     std::string why = ic.reason;
     bool take = ic.success;
     if (take) {
-      const std::vector<double> fits = tools.fit({ic.target_from_source, planes.target_from_source});
-      const double fit_icp = fits[0], fit_planes = fits[1];
-      const double n = static_cast<double>(std::max<size_t>(1, tools.fit_points));
-      const double se = std::sqrt(std::max(fit_planes * (1 - fit_planes), 1.0 / n) / n);
-      take = fit_icp + 2 * se >= fit_planes;
+      const FitComparison c = CompareFits(tools, ic.target_from_source, planes.target_from_source, pr, options);
+      take = c.at_least_as_well;
       why = (take ? "converged, every direction fixed, and it fits the whole clouds at least as well as the planes' "
                     "solve ("
                   : "it fits the whole clouds worse than the planes' solve (") +
-            Fixed(100 * fit_icp, 1) + "% against " + Fixed(100 * fit_planes, 1) + "% of " + pr.source + " within " +
-            Fixed(options.icp.max_distance_end_m, 3) + " m of " + pr.target + ")";
+            c.said + ")";
     }
     steps->push_back({"fine: whole-cloud ICP refinement", "from the planes' solve: " + DescribeIcp(ic), take, why});
     if (take) {
