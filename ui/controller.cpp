@@ -575,6 +575,8 @@ void Controller::RemoveStation(int index) {
   p.pairs.erase(
       std::remove_if(p.pairs.begin(), p.pairs.end(), [&](const auto& pr) { return pr.first == id || pr.second == id; }),
       p.pairs.end());
+  for (auto it = p.pair_starts.begin(); it != p.pair_starts.end();)
+    it = it->first.first == id || it->first.second == id ? p.pair_starts.erase(it) : std::next(it);
   if (p.reference == id) p.reference.clear();
   ReplaceSession(std::move(p), "removed station " + id, CarryNow());
 }
@@ -891,11 +893,16 @@ void Controller::FindPairs() {
           if (p.reference.empty()) p.reference = result->reference;
           p.auto_pairs = false;
           p.pairs.clear();
+          p.pair_starts.clear();
           for (const auto& pr : result->pairs) {
             p.pairs.emplace_back(pr.target, pr.source);
             model_.dropped_links.erase({pr.target, pr.source});
           }
           candidates_ = result->candidates;
+          // A link of the second round started from the poses the first round composed: it keeps that start,
+          // so that the saved project registers it as this run did.
+          for (const auto& c : candidates_)
+            if (c.accepted && c.candidate.start) p.pair_starts[{c.candidate.target, c.candidate.source}] = *c.candidate.start;
           const int batch = model_.NewBatch();
           for (const auto& pr : result->pairs) model_.PushStep({pr.target, pr.source, Stage::kAll, pr, batch});
           Rederive();
@@ -936,7 +943,11 @@ void Controller::MakePairsExplicit() {
   if (p.auto_pairs) {
     p.auto_pairs = false;
     p.pairs.clear();
+    p.pair_starts.clear();
     for (const auto& l : links_) p.pairs.emplace_back(l.target, l.source);
+    // The links the last Find pairs' second round made keep the composed start they were registered from.
+    for (const auto& c : candidates_)
+      if (c.accepted && c.candidate.start) p.pair_starts[{c.candidate.target, c.candidate.source}] = *c.candidate.start;
   } else if (p.pairs.empty()) {
     p.pairs = p.EffectivePairs();
   }

@@ -412,14 +412,27 @@ Project ParseProject(const std::string& json_text, const std::string& path) {
     for (size_t i = 0; i < pairs->size(); ++i) {
       const std::string key = "pairs[" + std::to_string(i) + "]";
       const json& pj = (*pairs)[i];
-      if (!pj.is_array() || pj.size() != 2) r.Fail(key, "must be an array of two station ids [target, source]");
-      const std::string t = r.NonEmptyString(pj[0], key + "[0]");
-      const std::string s = r.NonEmptyString(pj[1], key + "[1]");
-      if (!ids.count(t)) r.Fail(key + "[0]", "unknown station '" + t + "'");
-      if (!ids.count(s)) r.Fail(key + "[1]", "unknown station '" + s + "'");
+      // [target, source], or {"target": ..., "source": ..., "start": [16 numbers]} with the pair's start.
+      std::string t, s, tk = key + "[0]", sk = key + "[1]";
+      std::optional<Mat4> start;
+      if (pj.is_object()) {
+        tk = key + ".target";
+        sk = key + ".source";
+        t = r.NonEmptyString(r.Required(pj, "target", key), tk);
+        s = r.NonEmptyString(r.Required(pj, "source", key), sk);
+        if (const json* st = Reader::Find(pj, "start")) start = r.Matrix(*st, key + ".start");
+      } else {
+        if (!pj.is_array() || pj.size() != 2)
+          r.Fail(key, "must be an array of two station ids [target, source] or an object with target and source");
+        t = r.NonEmptyString(pj[0], tk);
+        s = r.NonEmptyString(pj[1], sk);
+      }
+      if (!ids.count(t)) r.Fail(tk, "unknown station '" + t + "'");
+      if (!ids.count(s)) r.Fail(sk, "unknown station '" + s + "'");
       if (t == s) r.Fail(key, "pairs station '" + t + "' with itself");
       if (!seen.insert({t, s}).second) r.Fail(key, "duplicate pair ['" + t + "', '" + s + "']");
       p.pairs.emplace_back(t, s);
+      if (start) p.pair_starts[{t, s}] = *start;
     }
   }
   if (const json* opts = Reader::Find(root, "options")) {
@@ -541,7 +554,18 @@ std::string ProjectToJson(const Project& p) {
     root["pairs"] = "auto";
   } else if (!p.pairs.empty()) {
     ordered_json pairs = ordered_json::array();
-    for (const auto& [t, s] : p.pairs) pairs.push_back({t, s});
+    for (const auto& [t, s] : p.pairs) {
+      const auto start = p.pair_starts.find({t, s});
+      if (start == p.pair_starts.end()) {
+        pairs.push_back({t, s});
+      } else {
+        ordered_json pj;
+        pj["target"] = t;
+        pj["source"] = s;
+        pj["start"] = MatrixJson(start->second);
+        pairs.push_back(pj);
+      }
+    }
     root["pairs"] = pairs;
   }
   if (!p.options.empty()) root["options"] = ordered_json::parse(OptionsJsonText(p.options));
@@ -805,6 +829,9 @@ std::vector<std::string> ValidateProject(const Project& p) {
     if (!ids.count(t)) problems.push_back(file + ": pair [" + t + ", " + s + "] names unknown station '" + t + "'");
     if (!ids.count(s)) problems.push_back(file + ": pair [" + t + ", " + s + "] names unknown station '" + s + "'");
     if (t == s) problems.push_back(file + ": pair [" + t + ", " + s + "] pairs a station with itself");
+    const auto start = p.pair_starts.find({t, s});
+    if (start != p.pair_starts.end() && !IsRigid(start->second, kRigidTolerance))
+      problems.push_back(file + ": pair [" + t + ", " + s + "]'s start is not a rigid transform");
   }
   return problems;
 }

@@ -409,6 +409,9 @@ std::string PairStationText(const Project& project, int index, const PipelineOpt
   return text;
 }
 
+// A pair's start as part of its inputs.
+std::string StartText(const Mat4& target_from_source) { return "composed start " + MatrixText(target_from_source) + "\n"; }
+
 std::string Digest(const std::string& target_inputs, const std::string& source_inputs, const PipelineOptions& options) {
   const std::string text = "stationreg pair inputs 2\n" + target_inputs + source_inputs + PairOptionsText(options);
   uint64_t h = 1469598103934665603ull;
@@ -431,8 +434,9 @@ int StationIndex(const Project& project, const std::string& id) {
 
 std::string PairInputsDigest(const Project& project, const std::string& target, const std::string& source,
                              const PipelineOptions& options) {
-  return Digest(PairStationText(project, StationIndex(project, target), options),
-                PairStationText(project, StationIndex(project, source), options), options);
+  std::string t = PairStationText(project, StationIndex(project, target), options);
+  if (const std::optional<Mat4> start = project.PairStart(target, source)) t += StartText(*start);
+  return Digest(t, PairStationText(project, StationIndex(project, source), options), options);
 }
 
 std::vector<std::string> PlanInputsDigests(const Project& project, const JobPlan& plan,
@@ -446,9 +450,10 @@ std::vector<std::string> PlanInputsDigests(const Project& project, const JobPlan
   };
   std::vector<std::string> out;
   for (const PairCandidate& c : plan.pairs) {
-    if (c.start)
-      out.push_back(
-          Digest(station(c.target) + "composed start " + MatrixText(*c.start) + "\n", station(c.source), options));
+    // The second round's composed start, or a listed pair's own (the plan file keeps neither: they follow from
+    // the pair files and the project).
+    const std::optional<Mat4> start = c.start ? c.start : project.PairStart(c.target, c.source);
+    if (start) out.push_back(Digest(station(c.target) + StartText(*start), station(c.source), options));
     else out.push_back(Digest(station(c.target), station(c.source), options));
   }
   return out;

@@ -866,7 +866,9 @@ Plane Session::SeedPlane(int index, size_t point_index, const PipelineOptions& o
 
 PairResult Session::RegisterPair(const std::string& target, const std::string& source, const PipelineOptions& options,
                                  const PlaneChoices& choices, JobControl* job) {
-  return RegisterPairImpl(target, source, options, choices, nullptr, nullptr, job);
+  // A listed pair with a start (the project's pair entry) starts from it, as the second round's pairs do.
+  const std::optional<Mat4> start = impl_->project.PairStart(target, source);
+  return RegisterPairImpl(target, source, options, choices, nullptr, start ? &*start : nullptr, job);
 }
 
 PairResult Session::RegisterPairFrom(const std::string& target, const std::string& source, const ManualCoarse& manual,

@@ -38,6 +38,13 @@ std::vector<std::pair<std::string, std::string>> Project::EffectivePairs() const
   return chain;
 }
 
+std::optional<Mat4> Project::PairStart(const std::string& target, const std::string& source) const {
+  if (auto_pairs) return std::nullopt;
+  const auto it = pair_starts.find({target, source});
+  if (it == pair_starts.end()) return std::nullopt;
+  return it->second;
+}
+
 std::string Project::ReferenceId() const {
   if (!reference.empty()) return reference;
   return stations.empty() ? std::string() : stations.front().id;

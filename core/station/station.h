@@ -69,6 +69,10 @@ struct Project {
   std::vector<Station> stations;
   std::string reference;                                   // station id; the first station when empty
   std::vector<std::pair<std::string, std::string>> pairs;  // (target, source); may be empty
+  // A listed pair's start (a pair entry's "start"): target_from_source in the files' frames that the pair's
+  // registration starts from in place of its coarse step, as automatic pairs' second round starts from the
+  // composed poses. Only pairs listed in `pairs` have one.
+  std::map<std::pair<std::string, std::string>, Mat4> pair_starts;
   // Registration options saved with the project: dotted name -> value text (core/pipeline/options_table.h
   // gives them meaning; the file's `options` block nests them as objects).
   std::map<std::string, std::string> options;
@@ -83,6 +87,8 @@ struct Project {
   const stationreg::Camera& Camera(const std::string& id) const;  // throws InputError when unknown
   // The project's pairs, or the chain in file order when it lists none.
   std::vector<std::pair<std::string, std::string>> EffectivePairs() const;
+  // The listed pair's start (pair_starts), none for a pair without one or with automatic pairs.
+  std::optional<Mat4> PairStart(const std::string& target, const std::string& source) const;
   std::string ReferenceId() const;
 };
 

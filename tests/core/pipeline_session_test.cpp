@@ -3,6 +3,8 @@
 #include <Eigen/Geometry>
 #include "core/common/error.h"
 #include "core/io/cloud_io.h"
+#include "core/io/project_io.h"
+#include "core/pipeline/jobs.h"
 
 #include "core/pipeline/pipeline.h"
 #include "tests/test_support.h"
@@ -108,6 +110,56 @@ TEST(Session, AnOperatorsPointPairsGiveTheCoarseEstimateAndTheFineStageRunsFromI
   const PairResult g = session.RegisterPairFrom("A", "B", given, PipelineOptions{});
   ASSERT_TRUE(g.ok) << g.reason;
   EXPECT_EQ(g.coarse_method, CoarseMethod::kManual);
+}
+
+// A listed pair's start (the project's pair entry, as the window saves a second-round link) takes the place of
+// its coarse step wherever the pair is registered, is saved and read back with the project, and is part of the
+// pair's inputs alike for `register-pair` and for `adjust`'s plan.
+TEST(Session, AListedPairsStartTakesThePlaceOfItsCoarseStepAndTravelsWithTheProject) {
+  const std::string dir = test::ScratchDir("session_pair_start");
+  Project p = TwoStations(dir);
+  p.pairs = {{"A", "B"}};
+  const Project without = p;
+  const Mat4 start = MakeRigid(Eigen::AngleAxisd(0.01, Vec3::UnitZ()).toRotationMatrix(), Vec3(0.03, -0.02, 0));
+  p.pair_starts[{"A", "B"}] = start;
+
+  SaveProject(p, dir + "/p.stationreg.json");
+  const Project q = LoadProject(dir + "/p.stationreg.json");
+  ASSERT_TRUE(q.PairStart("A", "B").has_value());
+  EXPECT_LT((*q.PairStart("A", "B") - start).norm(), 1e-12);
+  EXPECT_FALSE(q.PairStart("B", "A").has_value());
+  EXPECT_NE(ProjectToJson(q).find("\"start\""), std::string::npos);
+  EXPECT_EQ(ProjectToJson(without).find("\"start\""), std::string::npos) << "a pair without a start stays [target, source]";
+
+  PipelineOptions o;
+  o.threads = 2;
+  {
+    Session session{Project(q)};
+    const PairResult r = session.RegisterPair("A", "B", o);
+    ASSERT_TRUE(r.ok) << r.reason;
+    EXPECT_EQ(r.coarse_method, CoarseMethod::kComposed);
+    EXPECT_LT((r.target_from_source - Mat4::Identity()).norm(), 2e-3) << "the fine stage runs from the start";
+    const ProjectResult all = session.RegisterProject(o);
+    ASSERT_EQ(all.pairs.size(), 1u);
+    EXPECT_EQ(all.pairs[0].coarse_method, CoarseMethod::kComposed);
+    const JobPlan plan = PlanProject(session, o);
+    ASSERT_EQ(plan.pairs.size(), 1u);
+    EXPECT_EQ(PlanInputsDigests(q, plan, o)[0], PairInputsDigest(q, "A", "B", o));
+  }
+  Session plain{Project(without)};
+  EXPECT_NE(plain.RegisterPair("A", "B", o).coarse_method, CoarseMethod::kComposed);
+  EXPECT_NE(PairInputsDigest(without, "A", "B", o), PairInputsDigest(q, "A", "B", o));
+
+  // A start that is no rigid transform is refused naming the pair entry.
+  Project scaled = q;
+  scaled.pair_starts[{"A", "B"}].topLeftCorner<3, 3>() *= 2;
+  const std::string text = ProjectToJson(scaled);
+  try {
+    ParseProject(text, dir + "/bad.stationreg.json");
+    ADD_FAILURE() << "a scaled start was accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("pairs[0].start"), std::string::npos) << e.what();
+  }
 }
 
 TEST(Session, TooFewOrCollinearPointPairsAreBadInputNamingTheProblem) {
