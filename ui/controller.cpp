@@ -902,7 +902,8 @@ void Controller::FindPairs() {
           // A link of the second round started from the poses the first round composed: it keeps that start,
           // so that the saved project registers it as this run did.
           for (const auto& c : candidates_)
-            if (c.accepted && c.candidate.start) p.pair_starts[{c.candidate.target, c.candidate.source}] = *c.candidate.start;
+            if (c.accepted && c.candidate.start)
+              p.pair_starts[{c.candidate.target, c.candidate.source}] = *c.candidate.start;
           const int batch = model_.NewBatch();
           for (const auto& pr : result->pairs) model_.PushStep({pr.target, pr.source, Stage::kAll, pr, batch});
           Rederive();

@@ -410,7 +410,9 @@ std::string PairStationText(const Project& project, int index, const PipelineOpt
 }
 
 // A pair's start as part of its inputs.
-std::string StartText(const Mat4& target_from_source) { return "composed start " + MatrixText(target_from_source) + "\n"; }
+std::string StartText(const Mat4& target_from_source) {
+  return "composed start " + MatrixText(target_from_source) + "\n";
+}
 
 std::string Digest(const std::string& target_inputs, const std::string& source_inputs, const PipelineOptions& options) {
   const std::string text = "stationreg pair inputs 2\n" + target_inputs + source_inputs + PairOptionsText(options);

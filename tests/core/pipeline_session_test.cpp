@@ -129,7 +129,8 @@ TEST(Session, AListedPairsStartTakesThePlaceOfItsCoarseStepAndTravelsWithTheProj
   EXPECT_LT((*q.PairStart("A", "B") - start).norm(), 1e-12);
   EXPECT_FALSE(q.PairStart("B", "A").has_value());
   EXPECT_NE(ProjectToJson(q).find("\"start\""), std::string::npos);
-  EXPECT_EQ(ProjectToJson(without).find("\"start\""), std::string::npos) << "a pair without a start stays [target, source]";
+  EXPECT_EQ(ProjectToJson(without).find("\"start\""), std::string::npos)
+      << "a pair without a start stays [target, source]";
 
   PipelineOptions o;
   o.threads = 2;
