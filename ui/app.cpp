@@ -266,6 +266,7 @@ bool App::InitWindow() {
   scene_.Initialize(800, 600);
   const Model& m = controller_.model();
   scene_.SetLod(m.lod, size_t(m.lod_budget));
+  scene_.SetLodTarget(m.lod_target_ms);
   scene_.SetPointSize(m.point_size);
   panels_.controller = &controller_;
   panels_.scene = &scene_;
@@ -347,6 +348,7 @@ int App::Run() {
     const WindowSettings settings = LoadWindowSettings();
     Model& m = controller_.model();
     m.lod_budget = settings.point_budget_moving;
+    m.lod_target_ms = float(settings.frame_target_ms);
     scene_.SetRestBudget(size_t(settings.point_budget_rest));
     scene_.SetMemoryBudget(size_t(settings.octree_memory_mb) << 20);
     controller_.SetOctreeMinPoints(size_t(settings.octree_min_points));
@@ -539,6 +541,7 @@ void App::ApplyViewSettings() {
   scene_.SetPointSize(m.point_size);
   scene_.SetEdl(m.edl);
   scene_.SetLod(m.lod, size_t(m.lod_budget));
+  scene_.SetLodTarget(m.lod_target_ms);
 }
 
 void App::SyncScene(bool force) {

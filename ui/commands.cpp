@@ -615,6 +615,17 @@ std::vector<CommandSpec> MakeCommands() {
                  h.controller().model().lod = ParseOnOff(c, 0);
                  return true;
                }});
+  t.push_back({"lod-target", "MS", 1, 1,
+               "moving frame target: fewer points while moving when the frames measured would take longer (0: off)",
+               false,
+               [](const ScriptCommand& c) {
+                 if (!(IsNumber(c.args[0]) && std::stod(c.args[0]) >= 0 && std::stod(c.args[0]) <= 1000))
+                   throw InputError("lod-target expects milliseconds from 0 to 1000, got '" + c.args[0] + "'");
+               },
+               [](ScriptHost& h, const ScriptCommand& c) {
+                 h.controller().model().lod_target_ms = std::stof(c.args[0]);
+                 return true;
+               }});
   t.push_back({"edl", "on|off", 1, 1, "eye-dome lighting", false, [](const ScriptCommand& c) { ParseOnOff(c, 0); },
                [](ScriptHost& h, const ScriptCommand& c) {
                  h.controller().model().edl = ParseOnOff(c, 0);

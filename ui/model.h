@@ -176,7 +176,9 @@ class Model {
   float point_size = 2.0f;
   bool edl = false;
   bool lod = true;
-  int lod_budget = 300000;  // points drawn while the camera moves
+  int lod_budget = 300000;  // points drawn while the camera moves (at most)
+  // Fewer points while moving when the frames measured would take longer (ui/frame_budget.h); 0: off.
+  float lod_target_ms = 100.0f;
   // The selected pair's source as the operator placed it (moved and turned in the 3D view or by numbers in
   // the Align by hand tab): drawn at world_from_target * target_from_source while the pair is selected, and the
   // coarse estimate the fine stage starts from when the operator aligns from it.

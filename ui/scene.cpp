@@ -37,6 +37,7 @@
 #include <thread>
 
 #include "core/io/octree.h"
+#include "ui/frame_budget.h"
 
 namespace stationreg::ui {
 namespace {
@@ -154,6 +155,10 @@ struct Scene::Impl {
   double point_size = 2.0;
   bool edl = false, lod = true;
   size_t lod_budget = 300000;
+  // The moving budget from the frame times measured, and the step of it in use (the in-memory
+  // stations' subsamples are built for subset_budget).
+  FrameBudget frame_budget;
+  size_t moving_level = 300000, subset_budget = 300000;
   int w = 800, h = 600;
   bool dirty = true;
   bool interacting = false;
@@ -263,12 +268,31 @@ struct Scene::Impl {
     s.lod->Modified();
   }
 
+  // The budget for the next moving frame: the frame budget's in steps of a quarter octave below the
+  // configured one. A step down is taken at once, a step up only when the frame budget is two steps
+  // above the step in use, so the in-memory subsamples are rebuilt seldom.
+  size_t MovingLevel() const {
+    static const double kStep = std::pow(2.0, 0.25);
+    const size_t want = frame_budget.Budget();
+    if (want >= lod_budget) return lod_budget;
+    const size_t cur = std::min(moving_level, lod_budget);
+    if (cur <= want && double(want) < double(cur) * kStep * kStep) return cur;
+    double level = double(lod_budget);
+    while (level > double(want) * (1 + 1e-9)) level /= kStep;
+    return std::max(size_t(std::lround(level)), frame_budget.floor());
+  }
+  bool HasInMemory() const {
+    for (const auto& [i, s] : stations)
+      if (!s.octree) return true;
+    return false;
+  }
+
   void RebuildLodSubsets() {
     const size_t total = Total();
     for (auto& [i, s] : stations) {
       const size_t n = s.positions.size();
       size_t want = n;
-      if (total > lod_budget && total > 0) want = std::max<size_t>(1, size_t(double(lod_budget) * n / total));
+      if (total > subset_budget && total > 0) want = std::max<size_t>(1, size_t(double(subset_budget) * n / total));
       std::vector<uint32_t> sub;
       if (want >= n) {
         sub.resize(n);
@@ -452,7 +476,7 @@ struct Scene::Impl {
 
   // Chooses the octrees' nodes for the camera, asks the loader for them and turns those it has read
   // into draw buffers (within the upload budget). Returns whether what is drawn changed.
-  bool UpdateOctrees(bool moving) {
+  bool UpdateOctrees(bool moving, size_t moving_budget) {
     octree_pending = false;
     if (!HasOctrees() || !loader) return false;
     ++octree_frame;
@@ -464,8 +488,11 @@ struct Scene::Impl {
       trees.push_back({s.octree.get(), s.pose});
       owner.push_back(&s);
     }
-    const size_t budget = (lod && moving) ? lod_budget : std::max(rest_budget, lod_budget);
+    const size_t budget = (lod && moving) ? moving_budget : std::max(rest_budget, lod_budget);
+    const auto t_select = Clock::now();
     const std::vector<SelectedNode> sel = SelectOctreeNodes(trees, cam, budget, std::max(1.0, point_size));
+    const double select_ms = std::chrono::duration<double, std::milli>(Clock::now() - t_select).count();
+    double upload_ms = 0;
     std::vector<SelectedNode> want = sel;
     for (auto& x : want) x.tree = owner[x.tree]->tree_id;
     loader->Want(want);
@@ -490,6 +517,7 @@ struct Scene::Impl {
           octree_pending = true;
           continue;
         }
+        const auto t_upload = Clock::now();
         NodeActor na;
         na.points = pts;
         na.data = NodePolyData(*pts);
@@ -499,6 +527,7 @@ struct Scene::Impl {
         renderer->AddActor(na.actor);
         uploaded += pts->size();
         it = s.nodes.emplace(x.node, std::move(na)).first;
+        upload_ms += std::chrono::duration<double, std::milli>(Clock::now() - t_upload).count();
         changed = true;
       }
       it->second.wanted = true;
@@ -534,6 +563,8 @@ struct Scene::Impl {
     // Points in draw buffers: position, colour and vertex id here, position and colour again in the
     // renderer's buffers.
     st.resident_bytes = loader->resident_bytes() + held * (12 + 3 + 8 + 16);
+    st.select_ms = select_ms;
+    st.upload_ms = upload_ms;
     octree_stats = st;
     return changed;
   }
@@ -1193,12 +1224,29 @@ void Scene::SetLod(bool on, size_t budget) {
   d.lod = on;
   if (budget != d.lod_budget) {
     d.lod_budget = budget;
+    // A sixteenth of the points: their spacing on a surface four times the configured budget's.
+    d.frame_budget.SetLimits(std::max<size_t>(budget / 16, 1000), budget);
+    d.moving_level = d.subset_budget = budget;
     d.RebuildLodSubsets();
   }
   d.dirty = true;
 }
 bool Scene::lod() const { return impl_->lod; }
 size_t Scene::lod_budget() const { return impl_->lod_budget; }
+
+void Scene::SetLodTarget(double ms) {
+  auto& d = *impl_;
+  d.frame_budget.SetTarget(std::max(0.0, ms));
+  d.dirty = true;
+}
+
+void Scene::SetLodRate(double points_per_ms) {
+  auto& d = *impl_;
+  d.frame_budget.SetFixedRate(points_per_ms);
+  d.dirty = true;
+}
+
+size_t Scene::moving_budget() const { return impl_->lod ? impl_->MovingLevel() : impl_->lod_budget; }
 
 void Scene::ApplyCamera(CameraPreset preset) {
   auto& d = *impl_;
@@ -1296,11 +1344,24 @@ bool Scene::Render(bool force) {
     if (d.camera_mtime_rendered != 0) d.last_motion = Clock::now();
     d.dirty = true;
   }
-  const bool want_lod = d.lod && d.Moving() && d.Total() > d.lod_budget;
+  const bool moving = d.lod && d.Moving();
+  const size_t budget = moving ? d.MovingLevel() : d.lod_budget;
+  const bool want_lod = moving && d.Total() > budget;
   if (want_lod != d.last_lod) d.dirty = true;
   const auto t0 = Clock::now();
+  double rebuild_ms = 0;
+  if (want_lod && budget != d.subset_budget && (d.dirty || force)) {
+    // Another step of the moving budget: the in-memory subsamples for it (a cost of this frame only,
+    // left out of the frame time the budget is measured on).
+    d.subset_budget = budget;
+    if (d.HasInMemory()) {
+      d.RebuildLodSubsets();
+      rebuild_ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+    }
+  }
+  if (want_lod) d.moving_level = budget;
   if (d.HasOctrees() && (d.dirty || force || d.octree_pending)) {
-    if (d.UpdateOctrees(want_lod)) d.dirty = true;
+    if (d.UpdateOctrees(want_lod, budget)) d.dirty = true;
   }
   if (!d.dirty && !force) return false;
   d.last_lod = want_lod;
@@ -1314,6 +1375,10 @@ bool Scene::Render(bool force) {
     if (s.visible && !s.octree) drawn += want_lod ? s.lod_subset.size() : s.positions.size();
   if (d.HasOctrees()) drawn += d.octree_stats.points_drawn;
   d.last_points = drawn;
+  // Moving frames measure the rate; until one did, the last frame at rest gives the first estimate (so
+  // the first moving frame on a slow or loaded machine is already near the target).
+  if (moving) d.frame_budget.AddFrame(drawn, d.last_ms - rebuild_ms);
+  else if (d.lod) d.frame_budget.AddRestFrame(drawn, d.last_ms);
   d.camera_mtime_rendered = cam->GetMTime();
   d.dirty = false;
   return true;

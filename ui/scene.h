@@ -2,7 +2,8 @@
 // The 3D view: the stations' clouds, plane overlays, correspondences and the corner point, rendered
 // by VTK into its own framebuffer on the window's OpenGL context (shown as an ImGui image). VTK
 // stays inside scene.cpp. A level of detail draws a subsample within a point budget while the
-// camera moves and the full clouds once it rests.
+// camera moves and the full clouds once it rests; the moving budget follows the frame times measured
+// (ui/frame_budget.h) within the one configured.
 #include <array>
 #include <memory>
 #include <optional>
@@ -57,6 +58,7 @@ class Scene {
     size_t nodes_drawn = 0, points_drawn = 0;  // of the last render
     size_t nodes_wanted = 0;                   // selected for the last render (drawn or still loading)
     size_t resident_bytes = 0;                 // node points held in memory (loader and draw buffers)
+    double select_ms = 0, upload_ms = 0;       // of the last render: choosing the nodes, new draw buffers
   };
   OctreeStats octree_stats() const;
   // A read error of an octree's node (damaged cache file: the node is not drawn), once; empty otherwise.
@@ -93,6 +95,15 @@ class Scene {
   void SetLod(bool on, size_t budget_points);
   bool lod() const;
   size_t lod_budget() const;
+  // While moving, fewer points than SetLod's budget when the moving frames measured would take longer
+  // than `ms` (their rate in points per ms, within a floor of a sixteenth of SetLod's budget); 0: always
+  // SetLod's budget.
+  void SetLodTarget(double ms);
+  // A fixed rate (points per ms) instead of the measured one, for views that must be deterministic;
+  // 0: measured.
+  void SetLodRate(double points_per_ms);
+  // The points the next moving frame draws at most (SetLod's budget or less).
+  size_t moving_budget() const;
 
   // Camera presets jump (no level of detail); Orbit moves (level of detail while moving).
   void ApplyCamera(CameraPreset preset);

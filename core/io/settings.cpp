@@ -68,6 +68,7 @@ WindowSettings ParseWindowSettings(const std::string& json_text, const std::stri
   if (const json* v = Section(root, "view", where)) {
     ReadDouble(*v, "view", "point_size_px", 1.0, 8.0, where, &s.point_size_px);
     ReadInt(*v, "view", "point_budget_moving", 50000, 2000000, where, &s.point_budget_moving);
+    ReadDouble(*v, "view", "frame_target_ms", 0.0, 1000.0, where, &s.frame_target_ms);
     ReadInt(*v, "view", "point_budget_rest", 50000, 50000000, where, &s.point_budget_rest);
     ReadInt(*v, "view", "octree_min_points", 0, 2000000000, where, &s.octree_min_points);
     ReadInt(*v, "view", "octree_memory_mb", 16, 1 << 20, where, &s.octree_memory_mb);
@@ -80,6 +81,7 @@ WindowSettings ParseWindowSettings(const std::string& json_text, const std::stri
                                                 "interface.recent_projects_max",
                                                 "view.point_size_px",
                                                 "view.point_budget_moving",
+                                                "view.frame_target_ms",
                                                 "view.point_budget_rest",
                                                 "view.octree_min_points",
                                                 "view.octree_memory_mb"};

@@ -6,8 +6,8 @@
 //   { "format": "stationreg-settings", "version": 1,
 //     "window": { "width": 1600, "height": 1000 },
 //     "interface": { "recent_projects_max": 10 },
-//     "view": { "point_size_px": 2.0, "point_budget_moving": 300000, "point_budget_rest": 1000000,
-//               "octree_min_points": 5000000, "octree_memory_mb": 1024 } }
+//     "view": { "point_size_px": 2.0, "point_budget_moving": 300000, "frame_target_ms": 100,
+//               "point_budget_rest": 1000000, "octree_min_points": 5000000, "octree_memory_mb": 1024 } }
 #include <string>
 #include <vector>
 
@@ -18,6 +18,9 @@ struct WindowSettings {
   int recent_projects_max = 10;      // projects listed under "Recent projects"
   double point_size_px = 2.0;        // point size in the 3D view
   int point_budget_moving = 300000;  // points drawn while the camera moves (level of detail)
+  // While the camera moves, fewer points than point_budget_moving when the frames measured would take
+  // longer than this (ui/frame_budget.h); 0: always point_budget_moving.
+  double frame_target_ms = 100;
   // Stations of at least octree_min_points points are drawn from an octree (out of core): at most
   // point_budget_rest points at rest, node points held in memory within octree_memory_mb.
   int point_budget_rest = 1000000;

@@ -39,6 +39,7 @@ TEST(Settings, TheShippedFileHoldsOnlyWhatTheWindowReads) {
   EXPECT_EQ(s.point_size_px, d.point_size_px);
   EXPECT_EQ(s.point_budget_moving, d.point_budget_moving);
   EXPECT_EQ(LoadWindowSettings().point_budget_moving, s.point_budget_moving);
+  EXPECT_EQ(s.frame_target_ms, d.frame_target_ms);
 }
 
 TEST(Settings, ValuesAreReadAndUnknownKeysListed) {

@@ -87,6 +87,35 @@ TEST_F(SceneTest, DrawsASubsampleWithinTheBudgetWhileMovingAndEverythingAtRest) 
   EXPECT_FALSE(scene.last_was_lod());
 }
 
+TEST_F(SceneTest, TheMovingBudgetFollowsTheFrameRateWithinTheConfiguredOne) {
+  Scene scene;
+  scene.Initialize(320, 240);
+  scene.SetStation(0, Grid(300), {}, 0);  // 90,000 points
+  scene.SetLod(true, 20000);
+  scene.SetLodTarget(10);
+  // A renderer of 500 points a ms: 5,000 points meet 10 ms, a quarter of the configured budget.
+  scene.SetLodRate(500);
+  EXPECT_EQ(scene.moving_budget(), 5000u);
+  scene.ApplyCamera(CameraPreset::kTop);
+  ASSERT_TRUE(scene.Render());
+  EXPECT_EQ(scene.last_drawn_points(), 90000u) << "at rest: everything";
+  scene.Orbit(10);
+  ASSERT_TRUE(scene.Render());
+  EXPECT_TRUE(scene.last_was_lod());
+  EXPECT_LE(scene.last_drawn_points(), 5000u + 2);
+  EXPECT_GE(scene.last_drawn_points(), 4900u);
+  // A slower one: the floor, a sixteenth of the configured budget.
+  scene.SetLodRate(1);
+  EXPECT_EQ(scene.moving_budget(), 1250u);
+  // Adaptation off: the configured budget whatever the rate.
+  scene.SetLodTarget(0);
+  EXPECT_EQ(scene.moving_budget(), 20000u);
+  scene.Orbit(10);
+  ASSERT_TRUE(scene.Render());
+  EXPECT_LE(scene.last_drawn_points(), 20000u + 2);
+  EXPECT_GE(scene.last_drawn_points(), 19000u);
+}
+
 TEST_F(SceneTest, ProjectsTheCloudCentreIntoTheViewAfterFit) {
   Scene scene;
   scene.Initialize(320, 240);

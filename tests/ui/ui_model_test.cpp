@@ -76,6 +76,9 @@ TEST(UiScript, RejectsBadArguments) {
   EXPECT_THROW(ParseScript("colour-mode rainbow\n"), InputError);
   EXPECT_THROW(ParseScript("select-pair S1\n"), InputError);
   EXPECT_THROW(ParseScript("point-size -2\n"), InputError);
+  EXPECT_THROW(ParseScript("lod-target -5\n"), InputError);
+  EXPECT_THROW(ParseScript("lod-target fast\n"), InputError);
+  EXPECT_EQ(ParseScript("lod-target 80\n").size(), 1u);
   EXPECT_THROW(ParseScript("reject-plane-pair a b\n"), InputError);
   EXPECT_NO_THROW(ParseScript("camera top\ncolour-mode plane\nshow-planes on\norbit 90 10\npose original\n"));
   EXPECT_THROW(ParseScript("click-mode lasso\n"), InputError);

@@ -14,6 +14,9 @@
 // for the sizes that fit in half the memory available (--compare-max N to limit it).
 //   DISPLAY=:91 BUILD/bench/bench_frames --octree /tmp/frames --points 10000000,100000000
 //        [--memory-mb 1024] [--rest-budget 1000000] [--keep]
+// --target-ms MS (default 100, the window's default): the moving frame target the budget adapts to
+// (ui/frame_budget.h); 0: the fixed moving budget. Each run prints its frame times against the 100 ms
+// limit (and 10 frames/s while orbiting) and the points a moving frame drew.
 #define GL_GLEXT_PROTOTYPES 1
 #include <GLFW/glfw3.h>
 
@@ -132,13 +135,35 @@ double CpuMs() {
 struct FrameStats {
   double mean = 0, max = 0, cpu = 0;  // wall ms a frame (mean, max), process CPU ms a frame
   int over100 = 0, n = 0;
+  double points = 0;  // drawn a frame (mean)
+  double select = 0, upload = 0;  // octree: node selection, new draw buffers (ms a frame, mean)
+  size_t min_points = 0, max_points = 0;
 };
+
+double Load1() {
+  double l = 0;
+  std::ifstream f("/proc/loadavg");
+  f >> l;
+  return l;
+}
+
+// One run against the limits: frames within 100 ms, orbit above 10 frames/s.
+void PrintLimits(size_t n, const char* view, const char* run, const FrameStats& st) {
+  if (st.n == 0) return;
+  std::printf("%11zu %-9s %-6s mean %6.1f ms (%4.1f frames/s, limit >10: %s), max %6.1f ms (%.2fx the 100 ms limit: %s), "
+              "%d of %d over; points a frame %.0f (%zu..%zu); node selection %.2f ms, new draw buffers %.1f ms a frame; "
+              "load %.2f\n",
+              n, view, run, st.mean, 1000.0 / std::max(1e-9, st.mean), st.mean < 100 ? "met" : "NOT met", st.max,
+              st.max / 100.0, st.max <= 100 ? "met" : "NOT met", st.over100, st.n, st.points, st.min_points,
+              st.max_points, st.select, st.upload, Load1());
+}
 
 template <class F>
 FrameStats Frames(stationreg::ui::Scene& scene, int frames, F&& before) {
   FrameStats st;
-  double sum = 0;
+  double sum = 0, points = 0;
   const double c0 = CpuMs();
+  st.min_points = size_t(-1);
   for (int f = 0; f < frames; ++f) {
     before();
     scene.Orbit(3.0);
@@ -148,9 +173,17 @@ FrameStats Frames(stationreg::ui::Scene& scene, int frames, F&& before) {
     sum += ms;
     st.max = std::max(st.max, ms);
     if (ms > 100) ++st.over100;
+    const size_t p = scene.last_drawn_points();
+    points += double(p);
+    st.min_points = std::min(st.min_points, p);
+    st.max_points = std::max(st.max_points, p);
+    st.select += scene.octree_stats().select_ms / std::max(1, frames);
+    st.upload += scene.octree_stats().upload_ms / std::max(1, frames);
     glfwPollEvents();
   }
   st.n = frames;
+  if (frames == 0) st.min_points = 0;
+  st.points = points / std::max(1, frames);
   st.mean = sum / std::max(1, frames);
   st.cpu = (CpuMs() - c0) / std::max(1, frames);
   return st;
@@ -201,13 +234,19 @@ class BackgroundRegistration {
 
 int RunOctree(const std::string& dir, const std::vector<size_t>& sizes, int frames, int width, int height,
               size_t budget, size_t rest_budget, size_t memory_mb, size_t compare_max, bool keep,
-              const std::string& stationreg) {
+              const std::string& stationreg, double target_ms) {
   std::filesystem::create_directories(dir);
   BackgroundRegistration reg(stationreg, dir);
   const bool have_reg = reg.Prepare();
   if (!have_reg) std::printf("no background registration (stationreg binary not found at '%s')\n", stationreg.c_str());
   std::printf("view %dx%d, %d orbit frames a run, moving budget %zu points, rest budget %zu, memory budget %zu MB\n",
               width, height, frames, budget, rest_budget, memory_mb);
+  if (target_ms > 0)
+    std::printf("moving frame target %.0f ms: the moving budget adapts to the frame times measured (at most %zu)\n",
+                target_ms, budget);
+  else
+    std::printf("moving frame target off: every moving frame draws up to %zu points\n", budget);
+  std::printf("load average at start: %.2f\n", Load1());
   std::printf(
       "limits: first picture within 2000 ms of opening a cached octree; frames (orbit, and while a registration "
       "runs) within 100 ms. 'cpu ms' is the process's CPU a frame (the renderer's threads included), the "
@@ -241,6 +280,7 @@ int RunOctree(const std::string& dir, const std::vector<size_t>& sizes, int fram
       stationreg::ui::Scene scene;
       scene.Initialize(width, height);
       scene.SetLod(true, budget);
+      scene.SetLodTarget(target_ms);
       scene.SetRestBudget(rest_budget);
       scene.SetMemoryBudget(memory_mb << 20);
       const auto t0 = Clock::now();
@@ -272,6 +312,8 @@ int RunOctree(const std::string& dir, const std::vector<size_t>& sizes, int fram
     std::printf("%11zu %-9s %9s %9.0f %10.0f %10.0f %9.1f %8.1f %8.1f %10.1f %10.1f %8d %9.0f\n", n, "octree",
                 build_s.c_str(), open_ms, first_ms, detail_ms, orbit.mean, orbit.cpu, orbit.max, busy.mean, busy.max,
                 orbit.over100 + busy.over100, rss);
+    PrintLimits(n, "octree", "orbit", orbit);
+    PrintLimits(n, "octree", "w/reg", busy);
     std::fflush(stdout);
     // The same view from the cloud in memory with the in-memory level of detail.
     const double avail = ProcField("/proc/meminfo", "MemAvailable:");
@@ -291,6 +333,7 @@ int RunOctree(const std::string& dir, const std::vector<size_t>& sizes, int fram
           scene.SetStation(0, cloud, {}, 0);
         }
         scene.SetLod(true, budget);
+        scene.SetLodTarget(target_ms);
         scene.ApplyCamera(stationreg::ui::CameraPreset::kFit);
         scene.Render(true);
         mfirst = Ms(t0);
@@ -307,6 +350,8 @@ int RunOctree(const std::string& dir, const std::vector<size_t>& sizes, int fram
       }
       std::printf("%11zu %-9s %9s %9s %10.0f %10s %9.1f %8.1f %8.1f %10.1f %10.1f %8d %9.0f\n", n, "in-memory", "-",
                   "-", mfirst, "-", mo.mean, mo.cpu, mo.max, mb.mean, mb.max, mo.over100 + mb.over100, mrss);
+      PrintLimits(n, "in-memory", "orbit", mo);
+      PrintLimits(n, "in-memory", "w/reg", mb);
       std::printf("%11zu ratio in-memory/octree: first picture %.1fx, orbit frame %.1fx, resident memory %.1fx\n", n,
                   mfirst / first_ms, mo.mean / orbit.mean, mrss / rss);
     }
@@ -326,6 +371,7 @@ int main(int argc, char** argv) {
   std::vector<size_t> sizes = {1000000, 10000000};
   int frames = 12, width = 1170, height = 600;
   size_t budget = 300000, rest_budget = 1000000, memory_mb = 1024, compare_max = size_t(-1);
+  double target_ms = 100;
   std::string octree_dir;
   bool keep = false;
   std::string stationreg = (std::filesystem::path(argv[0]).parent_path().parent_path() / "stationreg").string();
@@ -334,11 +380,12 @@ int main(int argc, char** argv) {
       std::printf(
           "usage: bench_frames [--points N[,N...]] [--frames N] [--budget POINTS] [--width W] [--height H]\n"
           "                    [--octree DIR [--rest-budget POINTS] [--memory-mb MB] [--compare-max POINTS]\n"
-          "                     [--stationreg PATH] [--keep]]\n"
+          "                     [--stationreg PATH] [--keep]] [--target-ms MS]\n"
           "Frame times of the 3D view under the display in DISPLAY (Xvfb). Without --octree: the in-memory view\n"
           "with and without its level of detail (default sizes 1M and 10M points). With --octree: clouds\n"
           "generated in DIR, drawn from their octree beside the in-memory view up to --compare-max points:\n"
-          "first picture, orbit frames, frames while `stationreg register` runs in the background, memory.\n");
+          "first picture, orbit frames, frames while `stationreg register` runs in the background, memory.\n"
+          "--target-ms: the moving frame target the moving budget adapts to (default 100; 0: fixed budget).\n");
       return 0;
     }
     if (std::string(argv[i]) == "--keep") {
@@ -356,6 +403,8 @@ int main(int argc, char** argv) {
       rest_budget = std::stoull(v);
     } else if (k == "--memory-mb") {
       memory_mb = std::stoull(v);
+    } else if (k == "--target-ms") {
+      target_ms = std::stod(v);
     } else if (k == "--compare-max") {
       compare_max = std::stoull(v);
     } else if (k == "--stationreg") {
@@ -392,7 +441,7 @@ int main(int argc, char** argv) {
   std::printf("GL renderer: %s\n", reinterpret_cast<const char*>(glGetString(GL_RENDERER)));
   if (!octree_dir.empty()) {
     const int rc = RunOctree(octree_dir, sizes, frames, width, height, budget, rest_budget, memory_mb, compare_max,
-                             keep, stationreg);
+                             keep, stationreg, target_ms);
     glfwDestroyWindow(win);
     glfwTerminate();
     return rc;

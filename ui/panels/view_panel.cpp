@@ -29,7 +29,14 @@ void DrawViewSection(PanelState& s) {
   ImGui::Checkbox("eye-dome lighting", &m.edl);
   ImGui::SameLine();
   ImGui::Checkbox("level of detail", &m.lod);
-  if (m.lod) ImGui::SliderInt("moving budget", &m.lod_budget, 50000, 2000000, "%d points");
+  if (m.lod) {
+    ImGui::SliderInt("moving budget", &m.lod_budget, 50000, 2000000, "%d points");
+    ImGui::SliderFloat("moving frame target", &m.lod_target_ms, 0.0f, 500.0f, m.lod_target_ms > 0 ? "%.0f ms" : "off");
+    HelpMarker(
+        "While the camera moves, fewer points than the moving budget when the frames measured on this machine "
+        "(its renderer, its load) would take longer than this; at rest the full detail again. 0: always the "
+        "moving budget.");
+  }
   if (ImGui::Checkbox("planes", &m.show_planes)) c.MarkSync();
   ImGui::SameLine();
   if (ImGui::Checkbox("normals", &m.show_normals)) c.MarkSync();
