@@ -422,6 +422,7 @@ void App::Frame() {
   SyncScene();
   ImGui::Render();
 
+  scene_.SetBackgroundWork(controller_.busy());
   const bool rendered = scene_.Render();
   if (rendered) {
     ++renders_;

@@ -5,8 +5,13 @@
 // machine's load (a registration running beside the window). The next budget is the one that meets the
 // target frame time at a rate the recent frames did not fall below with a margin measured from their
 // spread (the mean rate less twice its mean deviation, and at least a tenth below the mean), within a
-// floor and the configured budget as ceiling, growing at most to twice the points of the last frame. Slower frames count at once, faster ones are taken in gradually, so a load that starts
-// shortens the next frame and a load that ends lets the budget grow back over a few frames.
+// floor and the configured budget as ceiling, growing at most to twice the points of the last frame.
+// Slower frames count at once, faster ones are taken in gradually, so a load that starts shortens the
+// next frame and a load that ends lets the budget grow back over a few frames. A frame over the
+// target (a spike of the load) widens the margin by its overrun of the time planned, which fades over
+// about sixteen frames. When the window starts a job of its own (SetBackgroundWork) the rate is lowered at once by
+// the slowdown measured under the last job (half before one was measured), so the job's first frames
+// are within the target too.
 // No GL or VTK here: tested without a display.
 #include <cstddef>
 
@@ -31,6 +36,12 @@ class FrameBudget {
   void AddFrame(size_t points, double ms);
   // A frame at rest: the estimate until a moving frame was measured (each replaces the one before).
   void AddRestFrame(size_t points, double ms);
+  // The window runs a job (registration, export) beside the view, or no longer.
+  void SetBackgroundWork(bool on);
+  // The rate under a job over the rate before it, as last measured (0.5 until measured).
+  double load_factor() const { return load_factor_; }
+  // The margin from frames slower than planned (1: none).
+  double overrun() const { return overrun_; }
   // The budget for the next moving frame: the ceiling until a frame was measured.
   size_t Budget() const;
   // The rate the budget is planned at (points per ms; 0 before the first measurement), and the
@@ -47,6 +58,10 @@ class FrameBudget {
   double mean_rate_ = 0, deviation_ = 0;
   int frames_ = 0;         // frames in the estimate
   bool from_rest_ = false;  // the estimate is a frame at rest's
+  double overrun_ = 1;
+  bool loaded_ = false;
+  double quiet_rate_ = 0, load_factor_ = 0.5;
+  int loaded_frames_ = 0;
   size_t last_points_ = 0;
 };
 

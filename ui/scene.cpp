@@ -1246,6 +1246,8 @@ void Scene::SetLodRate(double points_per_ms) {
   d.dirty = true;
 }
 
+void Scene::SetBackgroundWork(bool on) { impl_->frame_budget.SetBackgroundWork(on); }
+
 size_t Scene::moving_budget() const { return impl_->lod ? impl_->MovingLevel() : impl_->lod_budget; }
 
 void Scene::ApplyCamera(CameraPreset preset) {

@@ -104,6 +104,9 @@ class Scene {
   void SetLodRate(double points_per_ms);
   // The points the next moving frame draws at most (SetLod's budget or less).
   size_t moving_budget() const;
+  // The window runs a job beside the view (registration, export): the moving budget is lowered at once
+  // by the slowdown measured under the last job.
+  void SetBackgroundWork(bool on);
 
   // Camera presets jump (no level of detail); Orbit moves (level of detail while moving).
   void ApplyCamera(CameraPreset preset);

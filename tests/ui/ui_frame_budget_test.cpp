@@ -106,6 +106,49 @@ TEST(FrameBudget, FollowsALoadThatComesAndGoes) {
   EXPECT_NEAR(double(b.Budget()), double(quiet), 0.05 * double(quiet));
 }
 
+TEST(FrameBudget, AJobOfTheWindowLowersTheBudgetBeforeItsFirstFrame) {
+  FrameBudget b;
+  b.SetLimits(20000, 1000000);
+  b.SetTarget(100);
+  RunFrames(b, 40, 20, 5000);
+  // A job that slows the renderer to 40 %: half the rate is assumed until a job was measured, so the
+  // first frame is a little over the target, the next ones within it.
+  const size_t quiet = b.Budget();
+  b.SetBackgroundWork(true);
+  EXPECT_NEAR(double(b.Budget()), 0.5 * double(quiet), 0.02 * double(quiet)) << "lowered before any job frame";
+  double max_ms = 0;
+  RunFrames(b, 30, 20, 2000, &max_ms, 1);
+  EXPECT_LE(max_ms, 100.0);
+  EXPECT_NEAR(b.load_factor(), 0.4, 0.1) << "the slowdown measured under the job";
+  b.SetBackgroundWork(false);
+  RunFrames(b, 80, 20, 5000);
+  // The next job: the measured slowdown from its first frame on.
+  b.SetBackgroundWork(true);
+  max_ms = 0;
+  RunFrames(b, 30, 20, 2000, &max_ms);
+  EXPECT_LE(max_ms, 100.0);
+}
+
+TEST(FrameBudget, ASpikeWidensTheMarginForTheFramesAfterIt) {
+  FrameBudget b;
+  b.SetLimits(20000, 1000000);
+  b.SetTarget(100);
+  RunFrames(b, 150, 20, 4000);
+  EXPECT_NEAR(b.overrun(), 1.0, 0.01);
+  // One frame 1.8 times slower than planned (the load of a job changing phase).
+  const size_t p = b.Budget();
+  const double spike = 1.8 * FrameMs(p, 20, 4000);
+  b.AddFrame(p, spike);
+  EXPECT_GT(b.overrun(), 1.5);
+  // The same spike a few frames later stays within the target.
+  RunFrames(b, 3, 20, 4000);
+  const size_t q = b.Budget();
+  EXPECT_LE(1.8 * FrameMs(q, 20, 4000), 100.0);
+  // The margin fades: the budget grows back.
+  RunFrames(b, 100, 20, 4000);
+  EXPECT_NEAR(double(b.Budget()), double(p), 0.05 * double(p));
+}
+
 TEST(FrameBudget, NoisyFramesKeepAMarginFromTheirSpread) {
   FrameBudget b;
   b.SetLimits(20000, 2000000);

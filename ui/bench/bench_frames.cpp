@@ -83,6 +83,7 @@ stationreg::Cloud MakeCloud(size_t n, uint64_t seed = 88172645463325252ull) {
 }
 
 using Clock = std::chrono::steady_clock;
+bool g_each = false;  // --each: every frame's time and points
 double Ms(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
 // VmRSS / VmHWM / MemAvailable in MB.
@@ -174,6 +175,7 @@ FrameStats Frames(stationreg::ui::Scene& scene, int frames, F&& before) {
     st.max = std::max(st.max, ms);
     if (ms > 100) ++st.over100;
     const size_t p = scene.last_drawn_points();
+    if (g_each) std::printf("#   frame %2d: %6.1f ms, %zu points, next moving budget %zu\n", f, ms, p, scene.moving_budget());
     points += double(p);
     st.min_points = std::min(st.min_points, p);
     st.max_points = std::max(st.max_points, p);
@@ -305,8 +307,10 @@ int RunOctree(const std::string& dir, const std::vector<size_t>& sizes, int fram
       rss = ProcField("/proc/self/status", "VmRSS:");
       if (have_reg) {
         reg.Start();
+        scene.SetBackgroundWork(true);  // as the window does while its job runs
         busy = Frames(scene, frames, [] {});
         reg.Stop();
+        scene.SetBackgroundWork(false);
       }
     }
     std::printf("%11zu %-9s %9s %9.0f %10.0f %10.0f %9.1f %8.1f %8.1f %10.1f %10.1f %8d %9.0f\n", n, "octree",
@@ -344,8 +348,10 @@ int RunOctree(const std::string& dir, const std::vector<size_t>& sizes, int fram
         mrss = ProcField("/proc/self/status", "VmRSS:");
         if (have_reg) {
           reg.Start();
+          scene.SetBackgroundWork(true);
           mb = Frames(scene, frames, [] {});
           reg.Stop();
+          scene.SetBackgroundWork(false);
         }
       }
       std::printf("%11zu %-9s %9s %9s %10.0f %10s %9.1f %8.1f %8.1f %10.1f %10.1f %8d %9.0f\n", n, "in-memory", "-",
@@ -380,19 +386,20 @@ int main(int argc, char** argv) {
       std::printf(
           "usage: bench_frames [--points N[,N...]] [--frames N] [--budget POINTS] [--width W] [--height H]\n"
           "                    [--octree DIR [--rest-budget POINTS] [--memory-mb MB] [--compare-max POINTS]\n"
-          "                     [--stationreg PATH] [--keep]] [--target-ms MS]\n"
+          "                     [--stationreg PATH] [--keep]] [--target-ms MS] [--each]\n"
           "Frame times of the 3D view under the display in DISPLAY (Xvfb). Without --octree: the in-memory view\n"
           "with and without its level of detail (default sizes 1M and 10M points). With --octree: clouds\n"
           "generated in DIR, drawn from their octree beside the in-memory view up to --compare-max points:\n"
           "first picture, orbit frames, frames while `stationreg register` runs in the background, memory.\n"
-          "--target-ms: the moving frame target the moving budget adapts to (default 100; 0: fixed budget).\n");
+          "--target-ms: the moving frame target the moving budget adapts to (default 100; 0: fixed budget).\n"
+          "--each: every orbit frame's time and points.\n");
       return 0;
     }
-    if (std::string(argv[i]) == "--keep") {
-      keep = true;
+    if (std::string(argv[i]) == "--keep" || std::string(argv[i]) == "--each") {
+      (std::string(argv[i]) == "--keep" ? keep : g_each) = true;
       for (int j = i; j + 1 < argc; ++j) argv[j] = argv[j + 1];
       --argc;
-      break;
+      --i;
     }
   }
   for (int i = 1; i + 1 < argc; i += 2) {
