@@ -74,7 +74,9 @@ void FrameBudget::AddFrame(size_t points, double ms) {
   } else {
     const double old = mean_rate_;
     mean_rate_ += (r < old ? kSlower : kFaster) * (r - old);
-    deviation_ += kDeviation * (std::abs(r - old) - deviation_);
+    // Only frames slower than the mean are a risk: faster ones (the budget growing back, a load that
+    // ended) do not widen the margin.
+    deviation_ += kDeviation * (std::max(0.0, old - r) - deviation_);
   }
   ++frames_;
   if (loaded_ && quiet_rate_ > 0 && ++loaded_frames_ == kLoadFrames)

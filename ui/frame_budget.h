@@ -4,7 +4,8 @@
 // measured over the recent moving frames, so it follows the renderer (a software one is slow) and the
 // machine's load (a registration running beside the window). The next budget is the one that meets the
 // target frame time at a rate the recent frames did not fall below with a margin measured from their
-// spread (the mean rate less twice its mean deviation, and at least a tenth below the mean), within a
+// spread (the mean rate less twice the mean shortfall of the frames slower than it, and at least a
+// tenth below the mean), within a
 // floor and the configured budget as ceiling, growing at most to twice the points of the last frame.
 // Slower frames count at once, faster ones are taken in gradually, so a load that starts shortens the
 // next frame and a load that ends lets the budget grow back over a few frames. A frame over the
@@ -45,7 +46,7 @@ class FrameBudget {
   // The budget for the next moving frame: the ceiling until a frame was measured.
   size_t Budget() const;
   // The rate the budget is planned at (points per ms; 0 before the first measurement), and the
-  // measured mean rate and its mean deviation.
+  // measured mean rate and the mean shortfall below it.
   double planning_rate() const;
   double mean_rate() const { return fixed_rate_ > 0 ? fixed_rate_ : mean_rate_; }
   double rate_deviation() const { return fixed_rate_ > 0 ? 0.0 : deviation_; }
