@@ -5,14 +5,13 @@
 // machine's load (a registration running beside the window). The next budget is the one that meets the
 // target frame time at a rate the recent frames did not fall below with a margin measured from their
 // spread (the mean rate less twice the mean shortfall of the frames slower than it, and at least a
-// tenth below the mean), within a
-// floor and the configured budget as ceiling, growing at most to twice the points of the last frame.
-// Slower frames count at once, faster ones are taken in gradually, so a load that starts shortens the
-// next frame and a load that ends lets the budget grow back over a few frames. A frame over the
-// target (a spike of the load) widens the margin by its overrun of the time planned, which fades over
-// about sixteen frames. When the window starts a job of its own (SetBackgroundWork) the rate is lowered at once by
-// the slowdown measured under the last job (half before one was measured), so the job's first frames
-// are within the target too.
+// tenth below the mean), within a floor and the configured budget as ceiling, growing at most to twice
+// the points of the last frame. Slower frames count at once, faster ones are taken in gradually, so a
+// load that starts shortens the next frame and a load that ends lets the budget grow back over a few
+// frames. A frame over the target (a spike of the load) widens the margin by its overrun of the time
+// planned, which fades over about sixteen frames. When the window starts a job of its own
+// (SetBackgroundWork) the rate is lowered at once by the slowdown measured under the last job (half
+// before one was measured), so the job's first frames are within the target too.
 // No GL or VTK here: tested without a display.
 #include <cstddef>
 
@@ -30,7 +29,7 @@ class FrameBudget {
   // A fixed rate in points per ms instead of the measured one (> 0; 0: measure again). Deterministic
   // budgets where tests need them.
   void SetFixedRate(double points_per_ms);
-  // Forgets the measurements (the view's content changed: another renderer cost per point).
+  // Forgets the measurements (another project: another cost per point); the load factor stays.
   void Reset();
 
   // A moving frame drew `points` in `ms`.
@@ -41,7 +40,7 @@ class FrameBudget {
   void SetBackgroundWork(bool on);
   // The rate under a job over the rate before it, as last measured (0.5 until measured).
   double load_factor() const { return load_factor_; }
-  // The margin from frames slower than planned (1: none).
+  // The margin from the recent frames over the target, by their overrun of the time planned (1: none).
   double overrun() const { return overrun_; }
   // The budget for the next moving frame: the ceiling until a frame was measured.
   size_t Budget() const;
@@ -57,7 +56,7 @@ class FrameBudget {
   size_t floor_ = 20000, ceiling_ = 300000;
   double fixed_rate_ = 0;
   double mean_rate_ = 0, deviation_ = 0;
-  int frames_ = 0;         // frames in the estimate
+  int frames_ = 0;          // frames in the estimate
   bool from_rest_ = false;  // the estimate is a frame at rest's
   double overrun_ = 1;
   bool loaded_ = false;

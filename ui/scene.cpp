@@ -688,6 +688,7 @@ void Scene::ClearStations() {
     d.RemoveNodes(s);
   }
   d.stations.clear();
+  d.frame_budget.Reset();  // another project: its own cost per point
   d.dirty = true;
 }
 

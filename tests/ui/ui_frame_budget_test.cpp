@@ -13,11 +13,13 @@ using stationreg::ui::FrameBudget;
 namespace {
 
 // A frame of `points` on a machine with `fixed_ms` per frame and `points_per_ms` for the points.
-double FrameMs(size_t points, double fixed_ms, double points_per_ms) { return fixed_ms + double(points) / points_per_ms; }
+double FrameMs(size_t points, double fixed_ms, double points_per_ms) {
+  return fixed_ms + double(points) / points_per_ms;
+}
 
 // Runs `frames` moving frames; returns the last frame's time.
 double RunFrames(FrameBudget& b, int frames, double fixed_ms, double points_per_ms, double* max_after = nullptr,
-           int settle = 0) {
+                 int settle = 0) {
   double ms = 0;
   for (int f = 0; f < frames; ++f) {
     const size_t p = b.Budget();
@@ -180,7 +182,7 @@ TEST(FrameBudget, FramesAtRestGiveTheFirstEstimate) {
   FrameBudget b;
   b.SetLimits(20000, 1000000);
   b.SetTarget(100);
-  b.AddRestFrame(5000, 50);  // the first picture: a few points, mostly fixed costs
+  b.AddRestFrame(5000, 50);      // the first picture: a few points, mostly fixed costs
   b.AddRestFrame(1000000, 500);  // the full detail at rest: 2000 points a ms
   EXPECT_EQ(b.Budget(), 180000u) << "planned at the last rest frame's rate, a tenth below";
   b.AddFrame(180000, 60);  // the first moving frame replaces it: 3000 points a ms

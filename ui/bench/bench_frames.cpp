@@ -136,7 +136,7 @@ double CpuMs() {
 struct FrameStats {
   double mean = 0, max = 0, cpu = 0;  // wall ms a frame (mean, max), process CPU ms a frame
   int over100 = 0, n = 0;
-  double points = 0;  // drawn a frame (mean)
+  double points = 0;              // drawn a frame (mean)
   double select = 0, upload = 0;  // octree: node selection, new draw buffers (ms a frame, mean)
   size_t min_points = 0, max_points = 0;
 };
@@ -151,12 +151,13 @@ double Load1() {
 // One run against the limits: frames within 100 ms, orbit above 10 frames/s.
 void PrintLimits(size_t n, const char* view, const char* run, const FrameStats& st) {
   if (st.n == 0) return;
-  std::printf("%11zu %-9s %-6s mean %6.1f ms (%4.1f frames/s, limit >10: %s), max %6.1f ms (%.2fx the 100 ms limit: %s), "
-              "%d of %d over; points a frame %.0f (%zu..%zu); node selection %.2f ms, new draw buffers %.1f ms a frame; "
-              "load %.2f\n",
-              n, view, run, st.mean, 1000.0 / std::max(1e-9, st.mean), st.mean < 100 ? "met" : "NOT met", st.max,
-              st.max / 100.0, st.max <= 100 ? "met" : "NOT met", st.over100, st.n, st.points, st.min_points,
-              st.max_points, st.select, st.upload, Load1());
+  std::printf(
+      "%11zu %-9s %-6s mean %6.1f ms (%4.1f frames/s, limit >10: %s), max %6.1f ms (%.2fx the 100 ms limit: %s), "
+      "%d of %d over; points a frame %.0f (%zu..%zu); node selection %.2f ms, new draw buffers %.1f ms a frame; "
+      "load %.2f\n",
+      n, view, run, st.mean, 1000.0 / std::max(1e-9, st.mean), st.mean < 100 ? "met" : "NOT met", st.max,
+      st.max / 100.0, st.max <= 100 ? "met" : "NOT met", st.over100, st.n, st.points, st.min_points, st.max_points,
+      st.select, st.upload, Load1());
 }
 
 template <class F>
@@ -175,7 +176,8 @@ FrameStats Frames(stationreg::ui::Scene& scene, int frames, F&& before) {
     st.max = std::max(st.max, ms);
     if (ms > 100) ++st.over100;
     const size_t p = scene.last_drawn_points();
-    if (g_each) std::printf("#   frame %2d: %6.1f ms, %zu points, next moving budget %zu\n", f, ms, p, scene.moving_budget());
+    if (g_each)
+      std::printf("#   frame %2d: %6.1f ms, %zu points, next moving budget %zu\n", f, ms, p, scene.moving_budget());
     points += double(p);
     st.min_points = std::min(st.min_points, p);
     st.max_points = std::max(st.max_points, p);
@@ -246,8 +248,7 @@ int RunOctree(const std::string& dir, const std::vector<size_t>& sizes, int fram
   if (target_ms > 0)
     std::printf("moving frame target %.0f ms: the moving budget adapts to the frame times measured (at most %zu)\n",
                 target_ms, budget);
-  else
-    std::printf("moving frame target off: every moving frame draws up to %zu points\n", budget);
+  else std::printf("moving frame target off: every moving frame draws up to %zu points\n", budget);
   std::printf("load average at start: %.2f\n", Load1());
   std::printf(
       "limits: first picture within 2000 ms of opening a cached octree; frames (orbit, and while a registration "

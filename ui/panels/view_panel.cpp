@@ -96,6 +96,8 @@ void DrawViewSection(PanelState& s) {
   ImGui::TextDisabled("frame %.1f ms, 3D render %.1f ms, %zu of %zu points%s", s.last_frame_ms,
                       s.scene->last_render_ms(), s.scene->last_drawn_points(), s.scene->total_points(),
                       s.scene->last_was_lod() ? " (LOD)" : "");
+  if (m.lod && m.lod_target_ms > 0)
+    ImGui::TextDisabled("moving: %zu points a frame for %.0f ms", s.scene->moving_budget(), double(m.lod_target_ms));
 }
 
 }  // namespace stationreg::ui
