@@ -138,6 +138,15 @@ struct StationActors {
   }
 };
 
+// The moving budget's floor: a sixteenth of the configured budget's points (their spacing on a surface
+// four times as wide).
+size_t FrameFloor(size_t budget) { return std::max<size_t>(budget / 16, 1000); }
+FrameBudget DefaultFrameBudget(size_t budget) {
+  FrameBudget b;
+  b.SetLimits(FrameFloor(budget), budget);
+  return b;
+}
+
 }  // namespace
 
 struct Scene::Impl {
@@ -157,7 +166,7 @@ struct Scene::Impl {
   size_t lod_budget = 300000;
   // The moving budget from the frame times measured, and the step of it in use (the in-memory
   // stations' subsamples are built for subset_budget).
-  FrameBudget frame_budget;
+  FrameBudget frame_budget = DefaultFrameBudget(300000);
   size_t moving_level = 300000, subset_budget = 300000;
   int w = 800, h = 600;
   bool dirty = true;
@@ -1225,8 +1234,7 @@ void Scene::SetLod(bool on, size_t budget) {
   d.lod = on;
   if (budget != d.lod_budget) {
     d.lod_budget = budget;
-    // A sixteenth of the points: their spacing on a surface four times the configured budget's.
-    d.frame_budget.SetLimits(std::max<size_t>(budget / 16, 1000), budget);
+    d.frame_budget.SetLimits(FrameFloor(budget), budget);
     d.moving_level = d.subset_budget = budget;
     d.RebuildLodSubsets();
   }
@@ -1237,7 +1245,9 @@ size_t Scene::lod_budget() const { return impl_->lod_budget; }
 
 void Scene::SetLodTarget(double ms) {
   auto& d = *impl_;
-  d.frame_budget.SetTarget(std::max(0.0, ms));
+  ms = std::max(0.0, ms);
+  if (ms == d.frame_budget.target_ms()) return;  // the window applies its settings every frame
+  d.frame_budget.SetTarget(ms);
   d.dirty = true;
 }
 

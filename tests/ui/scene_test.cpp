@@ -114,6 +114,12 @@ TEST_F(SceneTest, TheMovingBudgetFollowsTheFrameRateWithinTheConfiguredOne) {
   ASSERT_TRUE(scene.Render());
   EXPECT_LE(scene.last_drawn_points(), 20000u + 2);
   EXPECT_GE(scene.last_drawn_points(), 19000u);
+  // The window applies its settings every frame: the same target again is no change.
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  ASSERT_TRUE(scene.Render());
+  scene.SetLodTarget(0);
+  scene.SetLod(true, 20000);
+  EXPECT_FALSE(scene.Render()) << "nothing changed: no render";
 }
 
 TEST_F(SceneTest, ProjectsTheCloudCentreIntoTheViewAfterFit) {
