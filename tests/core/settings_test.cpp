@@ -46,18 +46,21 @@ TEST(Settings, ValuesAreReadAndUnknownKeysListed) {
   std::vector<std::string> unused;
   const WindowSettings s = ParseWindowSettings(
       R"({"format": "stationreg-settings", "version": 1, "window": {"width": 800, "title": "x"},
-          "view": {"point_budget_moving": 500000, "point_size_px": 3}, "font": "a.ttf"})",
+          "view": {"point_budget_moving": 500000, "point_size_px": 3, "frame_target_ms": 0}, "font": "a.ttf"})",
       "s.json", &unused);
   EXPECT_EQ(s.width, 800);
   EXPECT_EQ(s.height, WindowSettings().height);
   EXPECT_EQ(s.point_budget_moving, 500000);
   EXPECT_EQ(s.point_size_px, 3.0);
+  EXPECT_EQ(s.frame_target_ms, 0.0) << "0: the fixed moving budget";
   EXPECT_EQ(unused, (std::vector<std::string>{"font", "window.title"}));
 }
 
 TEST(Settings, BadValuesNameTheFileAndTheKey) {
   EXPECT_EQ(ErrorOf(R"({"format": "stationreg-settings", "view": {"point_budget_moving": 10}})"),
             "s.json: view.point_budget_moving: 10 is outside 50000..2000000");
+  EXPECT_EQ(ErrorOf(R"({"format": "stationreg-settings", "view": {"frame_target_ms": -5}})"),
+            "s.json: view.frame_target_ms: -5 is outside the range it may take");
   EXPECT_EQ(ErrorOf(R"({"format": "stationreg-settings", "window": {"width": "wide"}})"),
             "s.json: window.width: expected a whole number");
   EXPECT_EQ(ErrorOf(R"({"format": "stationreg-settings", "view": 3})"), "s.json: view: expected an object");
