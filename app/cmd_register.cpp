@@ -168,15 +168,19 @@ int Run(const RegisterArgs& args) {
         std::cerr << "stationreg register: " << id << " unregistered: " << s.reason << "\n";
   } else {
     if (!result.candidates.empty()) {
-      int accepted = 0, second = 0, second_accepted = 0;
+      int accepted = 0, second = 0, second_accepted = 0, third = 0, third_accepted = 0;
       for (const CandidateResult& c : result.candidates) {
         accepted += c.accepted;
-        second += c.candidate.round == 2;
-        second_accepted += c.candidate.round == 2 && c.accepted;
+        // Rounds 2 and 4 both come from composed poses.
+        second += c.candidate.round == 2 || c.candidate.round == 4;
+        second_accepted += (c.candidate.round == 2 || c.candidate.round == 4) && c.accepted;
+        third += c.candidate.round == 3;
+        third_accepted += c.candidate.round == 3 && c.accepted;
       }
       std::cout << "automatic pairs: " << result.candidates.size() << " candidates, " << accepted
-                << " links accepted (second round from the composed poses: " << second << " candidates, "
-                << second_accepted << " accepted)\n";
+                << " links accepted (from the composed poses: " << second << " candidates, " << second_accepted
+                << " accepted; between groups of linked stations: " << third << " candidates, " << third_accepted
+                << " accepted)\n";
       for (const CandidateResult& c : result.candidates) {
         if (c.accepted) continue;
         std::string cues;

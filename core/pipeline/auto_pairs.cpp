@@ -202,14 +202,68 @@ std::vector<PairCandidate> FindCandidatePairs(const Project& project, const std:
 }
 
 void AutoPairOptions::Check() const {
-  if (photo_candidates < 0 || pose_candidates < 0 || plane_candidates < 0 || composed_candidates < 0)
-    throw InputError("auto pairs: candidates per station must be >= 0");
+  if (photo_candidates < 0 || pose_candidates < 0 || plane_candidates < 0 || composed_candidates < 0 ||
+      group_candidates < 0)
+    throw InputError("auto pairs: candidates per station and group must be >= 0");
   if (photo_candidates + pose_candidates + plane_candidates < 1)
     throw InputError("auto pairs: at least one cue must propose candidates");
   if (vocabulary_words < 2) throw InputError("auto pairs: vocabulary_words must be >= 2");
   if (vocabulary_sample < vocabulary_words)
     throw InputError("auto pairs: vocabulary_sample must be >= vocabulary_words");
   if (vocabulary_iterations < 0) throw InputError("auto pairs: vocabulary_iterations must be >= 0");
+}
+
+StationCues ComputeStationCues(const std::vector<StationSummary>& summaries, const AutoPairOptions& options) {
+  const int n = static_cast<int>(summaries.size());
+  StationCues cues;
+  cues.photos.resize(n);
+  cues.planes.resize(n);
+  // Photos: bag of visual words. Descriptors of another length than the first station's are not comparable:
+  // left out.
+  std::vector<const RowMatrixXf*> desc(n);
+  const RowMatrixXf none;
+  long total = 0;
+  int cols = 0;
+  for (int i = 0; i < n; ++i) {
+    desc[i] = &summaries[i].descriptors;
+    if (desc[i]->rows() == 0) continue;
+    if (cols == 0) cols = static_cast<int>(desc[i]->cols());
+    if (desc[i]->cols() != cols) desc[i] = &none;
+    total += desc[i]->rows();
+  }
+  if (total >= options.vocabulary_words && cols > 0) {
+    const long stride = std::max<long>(1, total / options.vocabulary_sample);
+    RowMatrixXf sample(std::min<long>(total, total / stride + 1), cols);
+    long g = 0, m = 0;
+    for (int i = 0; i < n; ++i)
+      for (int r = 0; r < desc[i]->rows(); ++r, ++g)
+        if (g % stride == 0 && m < sample.rows()) sample.row(m++) = desc[i]->row(r);
+    sample.conservativeResize(m, cols);
+    const RowMatrixXf words = Vocabulary(sample, options.vocabulary_words, options.vocabulary_iterations);
+    const int K = static_cast<int>(words.rows());
+    std::vector<Eigen::VectorXd> tf(n);
+    Eigen::VectorXd df = Eigen::VectorXd::Zero(K);
+    int with_photos = 0;
+    for (int i = 0; i < n; ++i) {
+      if (desc[i]->rows() == 0) continue;
+      ++with_photos;
+      tf[i] = Eigen::VectorXd::Zero(K);
+      for (int w : Assign(*desc[i], words)) tf[i][w] += 1;
+      tf[i] /= static_cast<double>(desc[i]->rows());
+      for (int k = 0; k < K; ++k) df[k] += tf[i][k] > 0 ? 1 : 0;
+    }
+    for (int i = 0; i < n; ++i) {
+      if (tf[i].size() == 0) continue;
+      Eigen::VectorXd v(K);
+      for (int k = 0; k < K; ++k) v[k] = tf[i][k] * std::log((with_photos + 1.0) / (df[k] + 1.0));
+      cues.photos[i] = Normalised(v);
+    }
+  }
+  // Plane layout.
+  for (int i = 0; i < n; ++i)
+    cues.planes[i] = Eigen::Map<const Eigen::VectorXd>(summaries[i].plane_signature.data(),
+                                                      static_cast<Eigen::Index>(summaries[i].plane_signature.size()));
+  return cues;
 }
 
 std::vector<PairCandidate> FindCandidatePairs(const Project& project, const std::vector<StationSummary>& summaries,
@@ -227,55 +281,16 @@ std::vector<PairCandidate> FindCandidatePairs(const Project& project, const std:
     if (std::find(c.cues.begin(), c.cues.end(), cue) == c.cues.end()) c.cues.push_back(cue);
   };
 
+  const StationCues cues = ComputeStationCues(summaries, options);
+
   // --- Photos: bag of visual words.
   if (options.photo_candidates > 0) {
-    // Descriptors of another length than the first station's are not comparable: left out.
-    std::vector<const RowMatrixXf*> desc(n);
-    const RowMatrixXf none;
-    long total = 0;
-    int cols = 0;
     for (int i = 0; i < n; ++i) {
-      desc[i] = &summaries[i].descriptors;
-      if (desc[i]->rows() == 0) continue;
-      if (cols == 0) cols = static_cast<int>(desc[i]->cols());
-      if (desc[i]->cols() != cols) desc[i] = &none;
-      total += desc[i]->rows();
-    }
-    if (total >= options.vocabulary_words && cols > 0) {
-      const long stride = std::max<long>(1, total / options.vocabulary_sample);
-      RowMatrixXf sample(std::min<long>(total, total / stride + 1), cols);
-      long g = 0, m = 0;
-      for (int i = 0; i < n; ++i)
-        for (int r = 0; r < desc[i]->rows(); ++r, ++g)
-          if (g % stride == 0 && m < sample.rows()) sample.row(m++) = desc[i]->row(r);
-      sample.conservativeResize(m, cols);
-      const RowMatrixXf words = Vocabulary(sample, options.vocabulary_words, options.vocabulary_iterations);
-      const int K = static_cast<int>(words.rows());
-      std::vector<Eigen::VectorXd> tf(n);
-      Eigen::VectorXd df = Eigen::VectorXd::Zero(K);
-      int with_photos = 0;
-      for (int i = 0; i < n; ++i) {
-        if (desc[i]->rows() == 0) continue;
-        ++with_photos;
-        tf[i] = Eigen::VectorXd::Zero(K);
-        for (int w : Assign(*desc[i], words)) tf[i][w] += 1;
-        tf[i] /= static_cast<double>(desc[i]->rows());
-        for (int k = 0; k < K; ++k) df[k] += tf[i][k] > 0 ? 1 : 0;
-      }
-      std::vector<Eigen::VectorXd> bow(n);
-      for (int i = 0; i < n; ++i) {
-        if (tf[i].size() == 0) continue;
-        Eigen::VectorXd v(K);
-        for (int k = 0; k < K; ++k) v[k] = tf[i][k] * std::log((with_photos + 1.0) / (df[k] + 1.0));
-        bow[i] = Normalised(v);
-      }
-      for (int i = 0; i < n; ++i) {
-        if (bow[i].size() == 0) continue;
-        std::vector<double> score(n, 0.0);
-        for (int j = 0; j < n; ++j)
-          if (j != i) score[j] = Cosine(bow[i], bow[j]);
-        for (int j : TopK(score, i, options.photo_candidates)) propose(i, j, "photos " + Fixed(score[j], 3), score[j]);
-      }
+      if (cues.photos[i].size() == 0) continue;
+      std::vector<double> score(n, 0.0);
+      for (int j = 0; j < n; ++j)
+        if (j != i) score[j] = Cosine(cues.photos[i], cues.photos[j]);
+      for (int j : TopK(score, i, options.photo_candidates)) propose(i, j, "photos " + Fixed(score[j], 3), score[j]);
     }
   }
 
@@ -295,15 +310,11 @@ std::vector<PairCandidate> FindCandidatePairs(const Project& project, const std:
 
   // --- Plane layout.
   if (options.plane_candidates > 0) {
-    std::vector<Eigen::VectorXd> sig(n);
-    for (int i = 0; i < n; ++i)
-      sig[i] = Eigen::Map<const Eigen::VectorXd>(summaries[i].plane_signature.data(),
-                                                 static_cast<Eigen::Index>(summaries[i].plane_signature.size()));
     for (int i = 0; i < n; ++i) {
-      if (sig[i].size() == 0) continue;
+      if (cues.planes[i].size() == 0) continue;
       std::vector<double> score(n, 0.0);
       for (int j = 0; j < n; ++j)
-        if (j != i) score[j] = Cosine(sig[i], sig[j]);
+        if (j != i) score[j] = Cosine(cues.planes[i], cues.planes[j]);
       for (int j : TopK(score, i, options.plane_candidates)) propose(i, j, "planes " + Fixed(score[j], 3), 0);
     }
   }
@@ -341,6 +352,66 @@ std::vector<PairCandidate> FindComposedCandidates(const Project& project,
       c.round = 2;
       c.start = InverseRigid(*world_from_station[t]) * *world_from_station[s];
       c.cues.push_back(cue);
+    }
+  }
+  std::vector<PairCandidate> out;
+  for (auto& [key, c] : found) out.push_back(std::move(c));
+  return out;
+}
+
+std::vector<PairCandidate> FindGroupCandidates(const Project& project, const StationCues& cues,
+                                               const std::vector<int>& groups,
+                                               const std::set<std::pair<std::string, std::string>>& tried,
+                                               const AutoPairOptions& options) {
+  options.Check();
+  const int n = static_cast<int>(project.stations.size());
+  if (static_cast<int>(cues.photos.size()) != n || static_cast<int>(cues.planes.size()) != n)
+    throw InputError("auto pairs: one photo and one plane cue entry per station is needed");
+  if (static_cast<int>(groups.size()) != n) throw InputError("auto pairs: one group per station is needed");
+  if (options.group_candidates <= 0) return {};
+  // The groups in the order of their earliest station; members in project order.
+  std::vector<int> order;
+  std::map<int, std::vector<int>> members;
+  for (int i = 0; i < n; ++i) {
+    if (!members.count(groups[i])) order.push_back(groups[i]);
+    members[groups[i]].push_back(i);
+  }
+  std::map<std::pair<int, int>, PairCandidate> found;
+  struct Scored {
+    double score;
+    int t, s;
+  };
+  for (const int g : order) {
+    const std::vector<int>& in = members[g];
+    for (const bool photos : {true, false}) {
+      const std::vector<Eigen::VectorXd>& v = photos ? cues.photos : cues.planes;
+      std::vector<Scored> pairs;
+      for (const int i : in) {
+        if (v[i].size() == 0) continue;
+        for (int j = 0; j < n; ++j) {
+          if (groups[j] == g || v[j].size() == 0) continue;
+          const int t = std::min(i, j), s = std::max(i, j);
+          const std::string &tid = project.stations[t].id, &sid = project.stations[s].id;
+          if (tried.count({tid, sid}) || tried.count({sid, tid})) continue;
+          const double score = Cosine(v[i], v[j]);
+          if (score > 0) pairs.push_back({score, t, s});
+        }
+      }
+      // The best first; ties: the earlier pair in project order.
+      std::sort(pairs.begin(), pairs.end(), [](const Scored& a, const Scored& b) {
+        if (a.score != b.score) return a.score > b.score;
+        return std::make_pair(a.t, a.s) < std::make_pair(b.t, b.s);
+      });
+      if (static_cast<int>(pairs.size()) > options.group_candidates) pairs.resize(options.group_candidates);
+      for (const Scored& p : pairs) {
+        PairCandidate& c = found[{p.t, p.s}];
+        c.target = project.stations[p.t].id;
+        c.source = project.stations[p.s].id;
+        c.round = 3;
+        if (photos) c.score = std::max(c.score, p.score);
+        const std::string cue = (photos ? "group photos " : "group planes ") + Fixed(p.score, 3);
+        if (std::find(c.cues.begin(), c.cues.end(), cue) == c.cues.end()) c.cues.push_back(cue);
+      }
     }
   }
   std::vector<PairCandidate> out;

@@ -271,23 +271,96 @@ std::vector<PairCandidate> ComposedRoundPairs(const Project& project, const Pipe
   return FindComposedCandidates(project, poses, plan.origins, plan.ranges_m, tried, options.auto_pairs, groups);
 }
 
-ProjectResult AssembleRounds(const Project& project, const PipelineOptions& options, const JobPlan& plan,
-                             std::vector<PairResult> results, const RegisterPairs& register_pairs) {
-  if (!plan.auto_pairs || options.auto_pairs.composed_candidates <= 0 || !register_pairs)
-    return AssembleProject(project, options, plan, std::move(results));
-  ProjectResult first = AssembleProject(project, options, plan, results);
-  JobPlan second = plan;
-  second.pairs = ComposedRoundPairs(project, options, plan, first);
-  if (second.pairs.empty()) return first;
-  std::vector<PairResult> more = register_pairs(second);
-  if (more.size() != second.pairs.size())
-    throw InputError(project.path + ": one result per pair of the second round is needed");
-  JobPlan both = plan;
-  for (size_t k = 0; k < second.pairs.size(); ++k) {
-    both.pairs.push_back(second.pairs[k]);
-    results.push_back(std::move(more[k]));
+StationCues PlanCues(Session& session, const PipelineOptions& options, JobControl* job) {
+  const Project& project = session.project();
+  const int n = static_cast<int>(project.stations.size());
+  std::vector<StationSummary> summaries(n);
+  const PipelineOptions inner = InnerThreadOptions(options, n);
+  ParallelTasks(n, ResolveThreads(options.threads), [&](int i) { summaries[i] = PlanSummary(session, i, inner, nullptr); });
+  ReportProgress(job, 1.0, "station cues for the pairs between groups");
+  return ComputeStationCues(summaries, options.auto_pairs);
+}
+
+std::vector<PairCandidate> GroupRoundPairs(const Project& project, const PipelineOptions& options,
+                                           const JobPlan& plan, const ProjectResult& current, const StationCues& cues) {
+  const int n = static_cast<int>(project.stations.size());
+  if (!plan.auto_pairs || options.auto_pairs.group_candidates <= 0) return {};
+  // Groups of the stations the ok links join, each named by its earliest station in the project.
+  std::vector<int> group(n);
+  for (int i = 0; i < n; ++i) group[i] = i;
+  auto root = [&](int i) {
+    while (group[i] != i) i = group[i] = group[group[i]];
+    return i;
+  };
+  for (const PairResult& p : current.pairs) {
+    if (!p.ok) continue;
+    const int a = project.FindStation(p.target), b = project.FindStation(p.source);
+    if (a < 0 || b < 0) continue;
+    const int ra = root(a), rb = root(b);
+    if (ra != rb) group[std::max(ra, rb)] = std::min(ra, rb);
   }
-  return AssembleProject(project, options, both, std::move(results));
+  std::set<int> distinct;
+  for (int i = 0; i < n; ++i) distinct.insert(group[i] = root(i));
+  if (distinct.size() < 2) return {};
+  std::set<std::pair<std::string, std::string>> tried;
+  for (const PairCandidate& c : plan.pairs) tried.insert({c.target, c.source});
+  return FindGroupCandidates(project, cues, group, tried, options.auto_pairs);
+}
+
+namespace {
+
+// The number of groups of stations the ok links of `r` join (a station without one counts as a group).
+int LinkedGroups(const Project& project, const ProjectResult& r) {
+  const int n = static_cast<int>(project.stations.size());
+  std::vector<int> up(n);
+  for (int i = 0; i < n; ++i) up[i] = i;
+  auto root = [&](int i) {
+    while (up[i] != i) i = up[i] = up[up[i]];
+    return i;
+  };
+  int groups = n;
+  for (const PairResult& p : r.pairs) {
+    if (!p.ok) continue;
+    const int a = project.FindStation(p.target), b = project.FindStation(p.source);
+    if (a < 0 || b < 0) continue;
+    const int ra = root(a), rb = root(b);
+    if (ra == rb) continue;
+    up[std::max(ra, rb)] = std::min(ra, rb);
+    --groups;
+  }
+  return groups;
+}
+
+}  // namespace
+
+ProjectResult AssembleRounds(const Project& project, const PipelineOptions& options, const JobPlan& plan,
+                             std::vector<PairResult> results, const RegisterPairs& register_pairs,
+                             const CuesOfStations& cues) {
+  if (!plan.auto_pairs || !register_pairs) return AssembleProject(project, options, plan, std::move(results));
+  JobPlan all = plan;
+  ProjectResult current = AssembleProject(project, options, all, results);
+  // One round: its candidates (each with `round`) registered and appended; false when it had none.
+  auto run = [&](std::vector<PairCandidate> candidates, int round, const char* what) {
+    if (candidates.empty()) return false;
+    JobPlan next = plan;
+    next.pairs = std::move(candidates);
+    for (PairCandidate& c : next.pairs) c.round = round;
+    std::vector<PairResult> more = register_pairs(next);
+    if (more.size() != next.pairs.size())
+      throw InputError(project.path + ": one result per pair of the " + what + " round is needed");
+    for (size_t k = 0; k < next.pairs.size(); ++k) {
+      all.pairs.push_back(next.pairs[k]);
+      results.push_back(std::move(more[k]));
+    }
+    current = AssembleProject(project, options, all, results);
+    return true;
+  };
+  run(ComposedRoundPairs(project, options, all, current), 2, "second");
+  if (!cues || options.auto_pairs.group_candidates <= 0 || LinkedGroups(project, current) < 2) return current;
+  const int before = LinkedGroups(project, current);
+  if (!run(GroupRoundPairs(project, options, all, current, cues()), 3, "third")) return current;
+  if (LinkedGroups(project, current) < before) run(ComposedRoundPairs(project, options, all, current), 4, "fourth");
+  return current;
 }
 
 namespace {
@@ -529,8 +602,10 @@ ProjectResult AdjustFromFolder(const Project& project, const std::string& dir, c
     results.push_back(std::move(r));
   }
   if (!session) return AssembleProject(project, options, plan, std::move(results));
-  return AssembleRounds(project, options, plan, std::move(results),
-                        [&](const JobPlan& second) { return session->RegisterPlanPairs(second, options); });
+  return AssembleRounds(
+      project, options, plan, std::move(results),
+      [&](const JobPlan& round) { return session->RegisterPlanPairs(round, options); },
+      [&]() { return PlanCues(*session, options); });
 }
 
 }  // namespace stationreg

@@ -69,12 +69,29 @@ ProjectResult AssembleProject(const Project& project, const PipelineOptions& opt
 std::vector<PairCandidate> ComposedRoundPairs(const Project& project, const PipelineOptions& options,
                                               const JobPlan& plan, const ProjectResult& first);
 
-// Both rounds: the first round's results (`results[k]` for plan.pairs[k]) assembled, the second round's
-// candidates registered by `register_pairs` (their results in the same order), and the project result of
-// every candidate of both rounds (AssembleProject of the plan with the second round's pairs appended).
+// The cues' vectors of every station (auto_pairs.h ComputeStationCues) from their summaries (PlanSummary,
+// stations side by side on options.threads): with a cache, the summary entries the plan read or wrote, so that
+// the third round scores pairs as the plan did without a score in the plan file.
+StationCues PlanCues(Session& session, const PipelineOptions& options, JobControl* job = nullptr);
+
+// The third round of automatic pairs (auto_pairs.h FindGroupCandidates): `current` is AssembleProject of `plan`
+// (the rounds so far); the groups are those of the stations its ok links join (a station no ok link joins is a
+// group of its own), each proposing its best pairs to the others by `cues` that the plan did not try, each with
+// round 3. None without automatic pairs, with one group only, or with auto_pairs.group_candidates 0.
+std::vector<PairCandidate> GroupRoundPairs(const Project& project, const PipelineOptions& options,
+                                           const JobPlan& plan, const ProjectResult& current, const StationCues& cues);
+
+// Every round: the first round's results (`results[k]` for plan.pairs[k]) assembled; the second round's
+// candidates (ComposedRoundPairs) registered by `register_pairs` (their results in the same order); with
+// `cues` (called only when the third round has groups to join), the third round's (GroupRoundPairs) and, when
+// its links joined groups, the poses they compose propose again (ComposedRoundPairs, round 4). The project
+// result of every candidate of every round (AssembleProject of the plan with each round's pairs appended in
+// turn).
 using RegisterPairs = std::function<std::vector<PairResult>(const JobPlan& second_round)>;
+using CuesOfStations = std::function<StationCues()>;
 ProjectResult AssembleRounds(const Project& project, const PipelineOptions& options, const JobPlan& plan,
-                             std::vector<PairResult> results, const RegisterPairs& register_pairs);
+                             std::vector<PairResult> results, const RegisterPairs& register_pairs,
+                             const CuesOfStations& cues = {});
 
 // Files of the job folder. WritePlan writes plan.json, stations.txt and pairs.txt; WriteStationList
 // stations.txt alone (the stations to prepare before automatic pairs can be planned).
@@ -103,9 +120,10 @@ PairResult ReadPairFile(const std::string& path, const std::string& target, cons
 // file is looked for in DIR/pairs/, then in `fallback_dir`/pairs/ (where register-pair writes without
 // --out: the preparation cache's folder) when given. A pair file that is missing, or that was computed
 // from other inputs or options than the project's now, fails that pair with a reason naming the file
-// (the job that should have written it). With automatic pairs the second round follows (AssembleRounds), its
-// pairs registered by `session` (Session::RegisterPlanPairs: with the session's cache, a pair file there that
-// matches is taken and the others are written there); without a session there is no second round.
+// (the job that should have written it). With automatic pairs the later rounds follow (AssembleRounds: the
+// third round's cues from the session's summaries, PlanCues), their pairs registered by `session`
+// (Session::RegisterPlanPairs: with the session's cache, a pair file there that matches is taken and the others
+// are written there); without a session there is no later round.
 ProjectResult AdjustFromFolder(const Project& project, const std::string& dir, const PipelineOptions& options,
                                const std::string& fallback_dir = "", Session* session = nullptr);
 

@@ -354,6 +354,9 @@ std::vector<Row> BuildTable() {
   t.Add("auto_pairs.composed_candidates", ap, &AutoPairOptions::composed_candidates,
         "automatic pairs: second round, candidates per station from the poses the first round's links composed (0: "
         "none)");
+  t.Add("auto_pairs.group_candidates", ap, &AutoPairOptions::group_candidates,
+        "automatic pairs: third round, candidates per group of linked stations and cue (photos, planes) to stations "
+        "outside the group (0: none)");
   t.Add("auto_pairs.vocabulary_words", ap, &AutoPairOptions::vocabulary_words,
         "automatic pairs: visual words of the photo vocabulary");
   t.Add("auto_pairs.vocabulary_sample", ap, &AutoPairOptions::vocabulary_sample,

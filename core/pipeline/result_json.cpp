@@ -685,7 +685,7 @@ ProjectResult ParseResultJson(const std::string& text, const std::string& path) 
       if (cands[i].contains("score")) c.candidate.score = rd.Num(cands[i]["score"], w + ".score");
       if (cands[i].contains("round")) {
         const double round = rd.Num(cands[i]["round"], w + ".round");
-        if (round != 1 && round != 2) rd.Fail(w + ".round", "expected 1 or 2");
+        if (round != 1 && round != 2 && round != 3 && round != 4) rd.Fail(w + ".round", "expected 1, 2, 3 or 4");
         c.candidate.round = static_cast<int>(round);
       }
       if (cands[i].contains("start")) c.candidate.start = rd.Matrix(cands[i]["start"], w + ".start");

@@ -1271,13 +1271,20 @@ std::vector<PairResult> Session::RegisterPlanPairs(const JobPlan& plan, const Pi
 ProjectResult Session::RegisterProject(const PipelineOptions& options, JobControl* job) {
   options.Check();
   // Listed pairs as they are; automatic pairs from every station's summary (stations side by side; with a
-  // cache each is released once summarised), then the second round from the poses the first one composed.
+  // cache each is released once summarised), then the second round from the poses the first one composed, the
+  // third between the groups the links leave apart and, when that joined some, the composed poses again.
   const JobPlan plan = PlanProject(*this, options, SubJob(job, 0.0, 0.4).get());
   std::vector<PairResult> results = RegisterPlanPairs(plan, options, SubJob(job, 0.4, 0.9).get());
-  ProjectResult result = AssembleRounds(impl_->project, options, plan, std::move(results), [&](const JobPlan& second) {
-    ReportProgress(job, 0.9, std::to_string(second.pairs.size()) + " candidate pairs from the composed poses");
-    return RegisterPlanPairs(second, options, SubJob(job, 0.9, 1.0).get());
-  });
+  ProjectResult result = AssembleRounds(
+      impl_->project, options, plan, std::move(results),
+      [&](const JobPlan& round) {
+        const int r = round.pairs.empty() ? 2 : round.pairs.front().round;
+        ReportProgress(job, 0.9,
+                       std::to_string(round.pairs.size()) + " candidate pairs " +
+                           (r == 3 ? "between groups of linked stations" : "from the composed poses"));
+        return RegisterPlanPairs(round, options, SubJob(job, 0.9, 1.0).get());
+      },
+      [&]() { return PlanCues(*this, options); });
   ReportProgress(job, 1.0, "registration done");
   return result;
 }

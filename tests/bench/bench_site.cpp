@@ -232,6 +232,7 @@ struct Quality {
   int strong_pairs = 0, found_strong = 0;  // pairs with at least kStrong overlap
   int registered = 0, within = 0, stations = 0;
   int second_candidates = 0, second_accepted = 0, second_true = 0;  // the second round (composed poses)
+  int rounds_candidates[5] = {}, rounds_accepted[5] = {}, rounds_true[5] = {};  // per round (1-4)
   std::vector<double> rotation_deg, translation_m;                  // per registered station, against the ground truth
   std::vector<std::string> false_names, off_names;
 };
@@ -245,6 +246,11 @@ Quality Evaluate(const Project& project, const ProjectResult& r, const Truth& tr
     const int overlapping = static_cast<int>(truth.count(
         {std::min(c.candidate.target, c.candidate.source), std::max(c.candidate.target, c.candidate.source)}));
     q.true_candidates += overlapping;
+    if (c.candidate.round >= 1 && c.candidate.round <= 4) {
+      ++q.rounds_candidates[c.candidate.round];
+      q.rounds_accepted[c.candidate.round] += c.accepted;
+      q.rounds_true[c.candidate.round] += overlapping;
+    }
     if (c.candidate.round != 2) continue;
     ++q.second_candidates;
     q.second_accepted += c.accepted;
@@ -312,6 +318,13 @@ void PrintQuality(const char* label, const Quality& q, const RunStats& st) {
   if (q.second_candidates > 0)
     std::printf("  %-22s second round from the composed poses: %d candidates (%d truly overlapping), %d accepted\n", "",
                 q.second_candidates, q.second_true, q.second_accepted);
+  if (q.rounds_candidates[3] > 0)
+    std::printf("  %-22s third round between groups: %d candidates (%d truly overlapping), %d accepted\n", "",
+                q.rounds_candidates[3], q.rounds_true[3], q.rounds_accepted[3]);
+  if (q.rounds_candidates[4] > 0)
+    std::printf("  %-22s fourth round from the poses the third composed: %d candidates (%d truly overlapping), %d "
+                "accepted\n",
+                "", q.rounds_candidates[4], q.rounds_true[4], q.rounds_accepted[4]);
   std::printf("  %-22s stations registered %d of %d, within 0.05 deg and 1 cm: %d%s%s\n", "", q.registered, q.stations,
               q.within, q.off_names.empty() ? "" : "; off: ", Join(q.off_names).c_str());
   auto median_max = [](std::vector<double> v, double* median, double* max) {

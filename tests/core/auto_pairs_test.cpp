@@ -140,5 +140,57 @@ TEST(AutoPairs, EachGroupProposesWithinItsOwnFrameOnly) {
   EXPECT_THROW(FindComposedCandidates(p, composed, origins, ranges, {}, o, {0, 0}), InputError);
 }
 
+// The third round: two groups of linked stations whose only joining pair ranks below each of its stations' own
+// best match (so the first round, one plane candidate a station, never proposes it) get it proposed between the
+// groups, once, with round 3 and its group cue; pairs already tried are left out, group_candidates bounds each
+// group, and stations of one group are never paired by it.
+TEST(AutoPairs, GroupsProposeTheirBestPairsToOtherGroupsBeyondEachStationsOwnBest) {
+  const Project p = LineOfStations(4, 8.0, false);
+  const std::vector<Eigen::Vector4d> layout{{1, 0, 0, 0.1}, {0.8, 0.6, 0, 0}, {0, 0.6, 0.8, 0}, {0, 0, 1, 0.1}};
+  std::vector<StationSummary> summaries(4);
+  for (int i = 0; i < 4; ++i) {
+    summaries[i].prepared = true;
+    const Eigen::Vector4d v = layout[i].normalized();
+    summaries[i].plane_signature.assign(v.data(), v.data() + 4);
+  }
+  AutoPairOptions o;
+  o.photo_candidates = 0;
+  o.pose_candidates = 0;
+  o.plane_candidates = 1;
+  const std::vector<PairCandidate> first = FindCandidatePairs(p, summaries, o);
+  ASSERT_EQ(first.size(), 2u);  // L0-L1 and L2-L3: each station's best; L1-L2 is second for both
+  EXPECT_EQ(first[0].target + first[0].source, "L0L1");
+  EXPECT_EQ(first[1].target + first[1].source, "L2L3");
+  std::set<std::pair<std::string, std::string>> tried;
+  for (const PairCandidate& c : first) tried.insert({c.target, c.source});
+  const StationCues cues = ComputeStationCues(summaries, o);
+  const std::vector<int> groups{0, 0, 2, 2};
+  o.group_candidates = 1;
+  const std::vector<PairCandidate> c = FindGroupCandidates(p, cues, groups, tried, o);
+  ASSERT_EQ(c.size(), 1u);  // both groups' best, proposed once
+  EXPECT_EQ(c[0].target, "L1");
+  EXPECT_EQ(c[0].source, "L2");
+  EXPECT_EQ(c[0].round, 3);
+  EXPECT_FALSE(c[0].start);
+  ASSERT_EQ(c[0].cues.size(), 1u);
+  EXPECT_EQ(c[0].cues[0], "group planes 0.360");
+  // Two a group: the next pair between them (L0-L3, barely similar) too; never one within a group.
+  o.group_candidates = 2;
+  const std::vector<PairCandidate> two = FindGroupCandidates(p, cues, groups, tried, o);
+  ASSERT_EQ(two.size(), 2u);
+  EXPECT_EQ(two[0].target + two[0].source, "L0L3");
+  EXPECT_EQ(two[1].target + two[1].source, "L1L2");
+  // A pair already tried is not proposed again; one group alone proposes nothing; deterministic.
+  tried.insert({"L1", "L2"});
+  const std::vector<PairCandidate> rest = FindGroupCandidates(p, cues, groups, tried, o);
+  ASSERT_EQ(rest.size(), 1u);
+  EXPECT_EQ(rest[0].target + rest[0].source, "L0L3");
+  EXPECT_TRUE(FindGroupCandidates(p, cues, {0, 0, 0, 0}, {}, o).empty());
+  EXPECT_EQ(FindGroupCandidates(p, cues, groups, {}, o).size(), two.size());
+  o.group_candidates = 0;
+  EXPECT_TRUE(FindGroupCandidates(p, cues, groups, {}, o).empty());
+  EXPECT_THROW(FindGroupCandidates(p, cues, {0, 0}, {}, AutoPairOptions{}), InputError);
+}
+
 }  // namespace
 }  // namespace stationreg

@@ -283,6 +283,58 @@ TEST_F(JobsTest, AStationOfAnotherSiteJoinsNothingAndIsNamedWithItsBestCandidate
     EXPECT_EQ(r.stations.at(id).status == StationStatus::kUnregistered, false) << id;
 }
 
+// The third round: with one photo candidate a station and no plane cue, the first round tries a station of another
+// site with one of the site's stations only; between the groups the links leave apart (that station alone among
+// them) the cues' scores propose the untried pairs, each with round 3 and a group cue, after the earlier rounds'
+// candidates. None of them links the stranger (its pairs fail as any pair between two sites), the site's stations
+// are registered as right as ever, and the jobs (adjust running the later rounds from the cached summaries) agree.
+TEST_F(JobsTest, TheThirdRoundProposesPairsBetweenGroupsAndTheJobsAgree) {
+  Project p = Shuffled();
+  const Project other = LoadProject(other_);
+  Station stranger = other.stations[0];
+  stranger.id = "Stranger";
+  stranger.source.path = other.Resolve(stranger.source.path);
+  for (StationImage& im : stranger.images) im.path = other.Resolve(im.path);
+  stranger.ground_truth_world_from_station.reset();
+  p.stations.insert(p.stations.begin() + 2, stranger);
+  PipelineOptions o;
+  o.auto_pairs.photo_candidates = 1;
+  o.auto_pairs.plane_candidates = 0;
+  Session s(p);
+  const ProjectResult r = s.RegisterProject(o);
+  int third = 0, last_round = 1;
+  for (const CandidateResult& c : r.candidates) {
+    EXPECT_GE(c.candidate.round, last_round) << "the rounds' candidates in turn";
+    last_round = c.candidate.round;
+    if (c.candidate.round != 3) continue;
+    ++third;
+    EXPECT_FALSE(c.candidate.start);
+    ASSERT_FALSE(c.candidate.cues.empty());
+    for (const std::string& cue : c.candidate.cues) EXPECT_EQ(cue.rfind("group ", 0), 0u) << cue;
+    for (const CandidateResult& d : r.candidates)
+      if (d.candidate.round != 3)
+        EXPECT_FALSE(d.candidate.target == c.candidate.target && d.candidate.source == c.candidate.source);
+  }
+  EXPECT_GT(third, 0);
+  for (const PairResult& pr : r.pairs) {
+    EXPECT_NE(pr.target, "Stranger");
+    EXPECT_NE(pr.source, "Stranger");
+  }
+  EXPECT_EQ(r.stations.at("Stranger").status, StationStatus::kUnregistered);
+  for (const std::string id : {"S1", "S2", "S3", "S4"})
+    EXPECT_NE(r.stations.at(id).status, StationStatus::kUnregistered) << id;
+  // Rounds round-trip through the result JSON.
+  const std::string json_path = dir_ + "/third_round.json";
+  WriteResultJson(json_path, r);
+  const ProjectResult back = ReadResultJson(json_path);
+  ASSERT_EQ(back.candidates.size(), r.candidates.size());
+  for (size_t k = 0; k < r.candidates.size(); ++k) {
+    EXPECT_EQ(back.candidates[k].candidate.round, r.candidates[k].candidate.round);
+    EXPECT_EQ(back.candidates[k].candidate.cues, r.candidates[k].candidate.cues);
+  }
+  EXPECT_EQ(Timeless(RunAsJobs(p, dir_ + "/cache6", dir_ + "/jobs6", o)), Timeless(r));
+}
+
 TEST_F(JobsTest, PlanningAfterThePrepareJobsLoadsNoStation) {
   const Project p = Shuffled();
   const std::string cache_dir = dir_ + "/cache-prepared";
