@@ -331,6 +331,49 @@ int LinkedGroups(const Project& project, const ProjectResult& r) {
   return groups;
 }
 
+// Each station's group of the stations the ok links of `r` join, named by its earliest station in the project.
+std::vector<int> GroupOfStations(const Project& project, const ProjectResult& r) {
+  const int n = static_cast<int>(project.stations.size());
+  std::vector<int> up(n);
+  for (int i = 0; i < n; ++i) up[i] = i;
+  auto root = [&](int i) {
+    while (up[i] != i) i = up[i] = up[up[i]];
+    return i;
+  };
+  for (const PairResult& p : r.pairs) {
+    if (!p.ok) continue;
+    const int a = project.FindStation(p.target), b = project.FindStation(p.source);
+    if (a < 0 || b < 0) continue;
+    const int ra = root(a), rb = root(b);
+    if (ra != rb) up[std::max(ra, rb)] = std::min(ra, rb);
+  }
+  for (int i = 0; i < n; ++i) up[i] = root(i);
+  return up;
+}
+
+// The links the loop check leaves out when every group of stations the ok links of `r` join is checked (each
+// from its earliest station; ComposeStationsFrom), with those `r` flagged already: (target, source) ids.
+std::set<std::pair<std::string, std::string>> FlaggedInEveryGroup(const Project& project,
+                                                                  const PipelineOptions& options,
+                                                                  const ProjectResult& r) {
+  std::set<std::pair<std::string, std::string>> out;
+  for (const PairResult& p : r.pairs)
+    if (p.flagged) out.insert({p.target, p.source});
+  const std::vector<int> group = GroupOfStations(project, r);
+  std::set<int> checked;
+  for (const PairResult& p : r.pairs) {
+    if (!p.ok) continue;
+    const int g = group[project.FindStation(p.target)];
+    if (!checked.insert(g).second) continue;
+    ProjectResult copy;
+    copy.pairs = r.pairs;
+    ComposeStationsFrom(project, options, project.stations[g].id, &copy);
+    for (const PairResult& q : copy.pairs)
+      if (q.flagged) out.insert({q.target, q.source});
+  }
+  return out;
+}
+
 }  // namespace
 
 ProjectResult AssembleRounds(const Project& project, const PipelineOptions& options, const JobPlan& plan,
@@ -358,7 +401,42 @@ ProjectResult AssembleRounds(const Project& project, const PipelineOptions& opti
   run(ComposedRoundPairs(project, options, all, current), 2, "second");
   if (!cues || options.auto_pairs.group_candidates <= 0 || LinkedGroups(project, current) < 2) return current;
   const int before = LinkedGroups(project, current);
+  const std::vector<int> old_group = GroupOfStations(project, current);
+  const std::set<std::pair<std::string, std::string>> flagged_before = FlaggedInEveryGroup(project, options, current);
+  const size_t first_third = all.pairs.size();
   if (!run(GroupRoundPairs(project, options, all, current, cues()), 3, "third")) return current;
+  // A link between two groups is checked by a loop only when another link joins the same groups. When the
+  // loop check (every group checked) leaves out a link it did not leave out before the third round, the links
+  // between those groups disagree and nothing tells which one is right: none of the third round's links
+  // between them is taken (a link between two groups is left out with every other between the same two; one
+  // within a group, with every third-round link of the group it now belongs to).
+  {
+    const std::set<std::pair<std::string, std::string>> flagged = FlaggedInEveryGroup(project, options, current);
+    const std::vector<int> merged = GroupOfStations(project, current);
+    std::set<std::pair<int, int>> bad_joins;
+    std::set<int> bad_groups;
+    std::string why;
+    for (const auto& [t, s] : flagged) {
+      if (flagged_before.count({t, s})) continue;
+      const int a = old_group[project.FindStation(t)], b = old_group[project.FindStation(s)];
+      if (a != b) bad_joins.insert({std::min(a, b), std::max(a, b)});
+      else bad_groups.insert(merged[project.FindStation(t)]);
+      why += (why.empty() ? "" : ", ") + t + "-" + s;
+    }
+    bool dropped = false;
+    for (size_t k = first_third; k < all.pairs.size(); ++k) {
+      if (!results[k].ok) continue;
+      const int t = project.FindStation(all.pairs[k].target), s = project.FindStation(all.pairs[k].source);
+      const int a = old_group[t], b = old_group[s];
+      if (!bad_joins.count({std::min(a, b), std::max(a, b)}) && !bad_groups.count(merged[t])) continue;
+      results[k].ok = false;
+      results[k].reason = "the links between groups disagree: the loop check leaves out " + why +
+                          " once they join; nothing tells which is right, so none of the links between " +
+                          project.stations[a].id + "'s group and " + project.stations[b].id + "'s is taken";
+      dropped = true;
+    }
+    if (dropped) current = AssembleProject(project, options, all, results);
+  }
   if (LinkedGroups(project, current) < before) run(ComposedRoundPairs(project, options, all, current), 4, "fourth");
   return current;
 }
