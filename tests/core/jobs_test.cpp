@@ -368,6 +368,85 @@ TEST_F(JobsTest, PlanningAfterThePrepareJobsLoadsNoStation) {
   EXPECT_FALSE(PrepareStationJob(c, 0, {}));
 }
 
+// The third round's rule for links between groups, on pairs given as results (no registration): two groups,
+// {L0, L1} and {L2, L3}, whose cross pairs L1-L2 and L0-L3 the cues propose. When both links agree they join the
+// groups (a loop checks them); when one slides 20 m (as a repetitive facade can make a pair register), the loop
+// check leaves one out, nothing tells which, and neither is taken; a single link joins the groups alone.
+TEST(AssembleRounds, LinksBetweenGroupsThatDisagreeAreNotTaken) {
+  Project p;
+  p.auto_pairs = true;
+  for (int i = 0; i < 4; ++i) {
+    Station st;
+    st.id = "L" + std::to_string(i);
+    p.stations.push_back(st);
+  }
+  auto link = [](const std::string& t, const std::string& s, double dx) {
+    PairResult r;
+    r.target = t;
+    r.source = s;
+    r.ok = true;
+    r.target_from_source(0, 3) = dx;
+    return r;
+  };
+  JobPlan plan;
+  plan.auto_pairs = true;
+  for (const Station& st : p.stations) plan.stations.push_back(st.id);
+  for (const auto& [t, s] : std::vector<std::pair<std::string, std::string>>{{"L0", "L1"}, {"L2", "L3"}}) {
+    PairCandidate c;
+    c.target = t;
+    c.source = s;
+    plan.pairs.push_back(c);
+  }
+  const std::vector<PairResult> first{link("L0", "L1", 10), link("L2", "L3", 10)};
+  // Plane cues: L1 like L2, L0 like L3, nothing else alike between the groups.
+  StationCues cues;
+  cues.photos.resize(4);
+  const std::vector<Eigen::Vector4d> layout{{1, 0, 0, 0}, {0, 1, 0, 0}, {0, 1, 1, 0}, {1, 0, 0, 1}};
+  for (const Eigen::Vector4d& v : layout) cues.planes.push_back(v.normalized());
+  auto run = [&](double l0_l3_dx, bool l0_l3_ok) {
+    return AssembleRounds(
+        p, {}, plan, first,
+        [&](const JobPlan& round) {
+          std::vector<PairResult> out;
+          for (const PairCandidate& c : round.pairs) {
+            EXPECT_EQ(c.round, 3);
+            PairResult r = link(c.target, c.source, c.target == "L1" ? 10 : l0_l3_dx);
+            if (c.target == "L0" && !l0_l3_ok) {
+              r.ok = false;
+              r.reason = "coarse step failed";
+            }
+            out.push_back(r);
+          }
+          return out;
+        },
+        [&]() { return cues; });
+  };
+  auto registered = [](const ProjectResult& r) {
+    int n = 0;
+    for (const auto& [id, s] : r.stations) n += s.status != StationStatus::kUnregistered;
+    return n;
+  };
+  const ProjectResult agree = run(30, true);
+  ASSERT_EQ(agree.candidates.size(), 4u);
+  EXPECT_EQ(agree.candidates[2].candidate.target + agree.candidates[2].candidate.source, "L0L3");
+  EXPECT_EQ(agree.candidates[3].candidate.target + agree.candidates[3].candidate.source, "L1L2");
+  EXPECT_TRUE(agree.candidates[2].accepted);
+  EXPECT_TRUE(agree.candidates[3].accepted);
+  EXPECT_EQ(registered(agree), 4);
+  const ProjectResult slide = run(50, true);
+  ASSERT_EQ(slide.candidates.size(), 4u);
+  for (int k : {2, 3}) {
+    EXPECT_FALSE(slide.candidates[k].accepted);
+    EXPECT_NE(slide.candidates[k].reason.find("the links between groups disagree"), std::string::npos)
+        << slide.candidates[k].reason;
+  }
+  EXPECT_EQ(registered(slide), 2);
+  const ProjectResult alone = run(30, false);
+  EXPECT_FALSE(alone.candidates[2].accepted);
+  EXPECT_TRUE(alone.candidates[3].accepted);
+  EXPECT_EQ(registered(alone), 4);
+}
+
 TEST(AutoPairOptions, CheckRejectsBadValues) {
   AutoPairOptions o;
   EXPECT_NO_THROW(o.Check());
