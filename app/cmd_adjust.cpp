@@ -23,8 +23,9 @@ int Run(const std::vector<std::string>& a) {
   const Project project = LoadJobProject(args, args.positional()[0]);
   const PipelineOptions o = JobPipelineOptions(args, project);
   CheckOutputs(ProjectInputFiles(project), {{args.Get("json"), "--json"}});  // before the work
-  // With automatic pairs, the second round's pairs (from the poses the first round composed) are registered
-  // here, with the preparation cache (their pair files go to its pairs/ and are taken from there next time).
+  // With automatic pairs, the later rounds' pairs (from the poses the links composed, and between the groups they
+  // leave apart, scored from the cached station summaries) are registered here, with the preparation cache (their
+  // pair files go to its pairs/ and are taken from there next time).
   Session session(project);
   UseJobCache(args, session);
   const ProjectResult result = AdjustFromFolder(project, args.positional()[1], o, JobCacheDir(args, project), &session);
@@ -42,8 +43,8 @@ int Run(const std::vector<std::string>& a) {
 
 CommandRegistrar reg(
     {"adjust", Usage(),
-     "read a job folder's pair results (DIR/pairs/, then the preparation cache's pairs/), register the second round "
-     "of automatic pairs (from the composed poses), check the loops, adjust the poses and write the result JSON "
+     "read a job folder's pair results (DIR/pairs/, then the preparation cache's pairs/), register the later "
+     "rounds of automatic pairs (from the composed poses, between groups of linked stations), check the loops, adjust the poses and write the result JSON "
      "(the same result as register)",
      &Run});
 

@@ -262,7 +262,7 @@ StationCues ComputeStationCues(const std::vector<StationSummary>& summaries, con
   // Plane layout.
   for (int i = 0; i < n; ++i)
     cues.planes[i] = Eigen::Map<const Eigen::VectorXd>(summaries[i].plane_signature.data(),
-                                                      static_cast<Eigen::Index>(summaries[i].plane_signature.size()));
+                                                       static_cast<Eigen::Index>(summaries[i].plane_signature.size()));
   return cues;
 }
 

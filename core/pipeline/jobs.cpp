@@ -276,13 +276,14 @@ StationCues PlanCues(Session& session, const PipelineOptions& options, JobContro
   const int n = static_cast<int>(project.stations.size());
   std::vector<StationSummary> summaries(n);
   const PipelineOptions inner = InnerThreadOptions(options, n);
-  ParallelTasks(n, ResolveThreads(options.threads), [&](int i) { summaries[i] = PlanSummary(session, i, inner, nullptr); });
+  ParallelTasks(n, ResolveThreads(options.threads),
+                [&](int i) { summaries[i] = PlanSummary(session, i, inner, nullptr); });
   ReportProgress(job, 1.0, "station cues for the pairs between groups");
   return ComputeStationCues(summaries, options.auto_pairs);
 }
 
-std::vector<PairCandidate> GroupRoundPairs(const Project& project, const PipelineOptions& options,
-                                           const JobPlan& plan, const ProjectResult& current, const StationCues& cues) {
+std::vector<PairCandidate> GroupRoundPairs(const Project& project, const PipelineOptions& options, const JobPlan& plan,
+                                           const ProjectResult& current, const StationCues& cues) {
   const int n = static_cast<int>(project.stations.size());
   if (!plan.auto_pairs || options.auto_pairs.group_candidates <= 0) return {};
   // Groups of the stations the ok links join, each named by its earliest station in the project.

@@ -78,8 +78,8 @@ StationCues PlanCues(Session& session, const PipelineOptions& options, JobContro
 // (the rounds so far); the groups are those of the stations its ok links join (a station no ok link joins is a
 // group of its own), each proposing its best pairs to the others by `cues` that the plan did not try, each with
 // round 3. None without automatic pairs, with one group only, or with auto_pairs.group_candidates 0.
-std::vector<PairCandidate> GroupRoundPairs(const Project& project, const PipelineOptions& options,
-                                           const JobPlan& plan, const ProjectResult& current, const StationCues& cues);
+std::vector<PairCandidate> GroupRoundPairs(const Project& project, const PipelineOptions& options, const JobPlan& plan,
+                                           const ProjectResult& current, const StationCues& cues);
 
 // Every round: the first round's results (`results[k]` for plan.pairs[k]) assembled; the second round's
 // candidates (ComposedRoundPairs) registered by `register_pairs` (their results in the same order); with

@@ -231,9 +231,9 @@ struct Quality {
   int true_candidates = 0;                 // truly overlapping pairs among the candidates
   int strong_pairs = 0, found_strong = 0;  // pairs with at least kStrong overlap
   int registered = 0, within = 0, stations = 0;
-  int second_candidates = 0, second_accepted = 0, second_true = 0;  // the second round (composed poses)
+  int second_candidates = 0, second_accepted = 0, second_true = 0;              // the second round (composed poses)
   int rounds_candidates[5] = {}, rounds_accepted[5] = {}, rounds_true[5] = {};  // per round (1-4)
-  std::vector<double> rotation_deg, translation_m;                  // per registered station, against the ground truth
+  std::vector<double> rotation_deg, translation_m;  // per registered station, against the ground truth
   std::vector<std::string> false_names, off_names;
 };
 
@@ -322,9 +322,10 @@ void PrintQuality(const char* label, const Quality& q, const RunStats& st) {
     std::printf("  %-22s third round between groups: %d candidates (%d truly overlapping), %d accepted\n", "",
                 q.rounds_candidates[3], q.rounds_true[3], q.rounds_accepted[3]);
   if (q.rounds_candidates[4] > 0)
-    std::printf("  %-22s fourth round from the poses the third composed: %d candidates (%d truly overlapping), %d "
-                "accepted\n",
-                "", q.rounds_candidates[4], q.rounds_true[4], q.rounds_accepted[4]);
+    std::printf(
+        "  %-22s fourth round from the poses the third composed: %d candidates (%d truly overlapping), %d "
+        "accepted\n",
+        "", q.rounds_candidates[4], q.rounds_true[4], q.rounds_accepted[4]);
   std::printf("  %-22s stations registered %d of %d, within 0.05 deg and 1 cm: %d%s%s\n", "", q.registered, q.stations,
               q.within, q.off_names.empty() ? "" : "; off: ", Join(q.off_names).c_str());
   auto median_max = [](std::vector<double> v, double* median, double* max) {
