@@ -282,55 +282,7 @@ StationCues PlanCues(Session& session, const PipelineOptions& options, JobContro
   return ComputeStationCues(summaries, options.auto_pairs);
 }
 
-std::vector<PairCandidate> GroupRoundPairs(const Project& project, const PipelineOptions& options, const JobPlan& plan,
-                                           const ProjectResult& current, const StationCues& cues) {
-  const int n = static_cast<int>(project.stations.size());
-  if (!plan.auto_pairs || options.auto_pairs.group_candidates <= 0) return {};
-  // Groups of the stations the ok links join, each named by its earliest station in the project.
-  std::vector<int> group(n);
-  for (int i = 0; i < n; ++i) group[i] = i;
-  auto root = [&](int i) {
-    while (group[i] != i) i = group[i] = group[group[i]];
-    return i;
-  };
-  for (const PairResult& p : current.pairs) {
-    if (!p.ok) continue;
-    const int a = project.FindStation(p.target), b = project.FindStation(p.source);
-    if (a < 0 || b < 0) continue;
-    const int ra = root(a), rb = root(b);
-    if (ra != rb) group[std::max(ra, rb)] = std::min(ra, rb);
-  }
-  std::set<int> distinct;
-  for (int i = 0; i < n; ++i) distinct.insert(group[i] = root(i));
-  if (distinct.size() < 2) return {};
-  std::set<std::pair<std::string, std::string>> tried;
-  for (const PairCandidate& c : plan.pairs) tried.insert({c.target, c.source});
-  return FindGroupCandidates(project, cues, group, tried, options.auto_pairs);
-}
-
 namespace {
-
-// The number of groups of stations the ok links of `r` join (a station without one counts as a group).
-int LinkedGroups(const Project& project, const ProjectResult& r) {
-  const int n = static_cast<int>(project.stations.size());
-  std::vector<int> up(n);
-  for (int i = 0; i < n; ++i) up[i] = i;
-  auto root = [&](int i) {
-    while (up[i] != i) i = up[i] = up[up[i]];
-    return i;
-  };
-  int groups = n;
-  for (const PairResult& p : r.pairs) {
-    if (!p.ok) continue;
-    const int a = project.FindStation(p.target), b = project.FindStation(p.source);
-    if (a < 0 || b < 0) continue;
-    const int ra = root(a), rb = root(b);
-    if (ra == rb) continue;
-    up[std::max(ra, rb)] = std::min(ra, rb);
-    --groups;
-  }
-  return groups;
-}
 
 // Each station's group of the stations the ok links of `r` join, named by its earliest station in the project.
 std::vector<int> GroupOfStations(const Project& project, const ProjectResult& r) {
@@ -351,6 +303,26 @@ std::vector<int> GroupOfStations(const Project& project, const ProjectResult& r)
   for (int i = 0; i < n; ++i) up[i] = root(i);
   return up;
 }
+
+// The number of groups of stations the ok links of `r` join (a station without one counts as a group).
+int LinkedGroups(const Project& project, const ProjectResult& r) {
+  const std::vector<int> group = GroupOfStations(project, r);
+  return static_cast<int>(std::set<int>(group.begin(), group.end()).size());
+}
+
+}  // namespace
+
+std::vector<PairCandidate> GroupRoundPairs(const Project& project, const PipelineOptions& options, const JobPlan& plan,
+                                           const ProjectResult& current, const StationCues& cues) {
+  if (!plan.auto_pairs || options.auto_pairs.group_candidates <= 0) return {};
+  const std::vector<int> group = GroupOfStations(project, current);
+  if (std::set<int>(group.begin(), group.end()).size() < 2) return {};
+  std::set<std::pair<std::string, std::string>> tried;
+  for (const PairCandidate& c : plan.pairs) tried.insert({c.target, c.source});
+  return FindGroupCandidates(project, cues, group, tried, options.auto_pairs);
+}
+
+namespace {
 
 // The links the loop check leaves out when every group of stations the ok links of `r` join is checked (each
 // from its earliest station; ComposeStationsFrom), with those `r` flagged already: (target, source) ids.
