@@ -104,6 +104,18 @@ class JobsTest : public ::testing::Test {
     p.reference.clear();
     return p;
   }
+  // Shuffled(), with the other site's first station, "Stranger", third (its files by absolute path).
+  static Project ShuffledWithAStranger() {
+    Project p = Shuffled();
+    const Project other = LoadProject(other_);
+    Station stranger = other.stations[0];
+    stranger.id = "Stranger";
+    stranger.source.path = other.Resolve(stranger.source.path);
+    for (StationImage& im : stranger.images) im.path = other.Resolve(im.path);
+    stranger.ground_truth_world_from_station.reset();
+    p.stations.insert(p.stations.begin() + 2, stranger);
+    return p;
+  }
   static std::string dir_, project_, other_;
 };
 std::string JobsTest::dir_, JobsTest::project_, JobsTest::other_;
@@ -258,15 +270,7 @@ TEST_F(JobsTest, TheSecondRoundRegistersThePairsTheComposedPosesPutTogetherAndTh
 }
 
 TEST_F(JobsTest, AStationOfAnotherSiteJoinsNothingAndIsNamedWithItsBestCandidate) {
-  Project p = Shuffled();
-  const Project other = LoadProject(other_);
-  Station stranger = other.stations[0];
-  stranger.id = "Stranger";
-  // Its files by absolute path (the other site's folder).
-  stranger.source.path = other.Resolve(stranger.source.path);
-  for (StationImage& im : stranger.images) im.path = other.Resolve(im.path);
-  stranger.ground_truth_world_from_station.reset();
-  p.stations.insert(p.stations.begin() + 2, stranger);
+  Project p = ShuffledWithAStranger();
   Session s(p);
   const ProjectResult r = s.RegisterProject({});
   const StationResult& sr = r.stations.at("Stranger");
@@ -289,14 +293,7 @@ TEST_F(JobsTest, AStationOfAnotherSiteJoinsNothingAndIsNamedWithItsBestCandidate
 // candidates. None of them links the stranger (its pairs fail as any pair between two sites), the site's stations
 // are registered as right as ever, and the jobs (adjust running the later rounds from the cached summaries) agree.
 TEST_F(JobsTest, TheThirdRoundProposesPairsBetweenGroupsAndTheJobsAgree) {
-  Project p = Shuffled();
-  const Project other = LoadProject(other_);
-  Station stranger = other.stations[0];
-  stranger.id = "Stranger";
-  stranger.source.path = other.Resolve(stranger.source.path);
-  for (StationImage& im : stranger.images) im.path = other.Resolve(im.path);
-  stranger.ground_truth_world_from_station.reset();
-  p.stations.insert(p.stations.begin() + 2, stranger);
+  Project p = ShuffledWithAStranger();
   PipelineOptions o;
   o.auto_pairs.photo_candidates = 1;
   o.auto_pairs.plane_candidates = 0;
