@@ -31,7 +31,7 @@ void DrawViewSection(PanelState& s) {
   ImGui::Checkbox("level of detail", &m.lod);
   if (m.lod) {
     ImGui::SliderInt("moving budget", &m.lod_budget, 50000, 2000000, "%d points");
-    ImGui::SliderFloat("moving frame target", &m.lod_target_ms, 0.0f, 1000.0f, m.lod_target_ms > 0 ? "%.0f ms" : "off");
+    ImGui::SliderFloat("frame target", &m.lod_target_ms, 0.0f, 1000.0f, m.lod_target_ms > 0 ? "%.0f ms" : "off");
     HelpMarker(
         "While the camera moves, fewer points than the moving budget when the frames measured on this machine "
         "(its renderer, its load) would take longer than this; at rest the full detail again. 0: always the "
